@@ -1,0 +1,51 @@
+"""The one place that knows DOLFINx versions differ (0.9 in Debian trixie, 0.11 on PyPI).
+
+Nothing outside this module branches on the DOLFINx version. Importing it also imports
+``dolfinx_solver`` first when present (the PyPI wheel needs it loaded before dolfinx or
+petsc4py so that its PETSc and MPI libraries are the ones found).
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+with contextlib.suppress(ImportError):
+    import dolfinx_solver  # noqa: F401  (must precede dolfinx / petsc4py)
+
+import dolfinx
+import dolfinx.fem.petsc
+import numpy as np
+
+DOLFINX_VERSION = dolfinx.__version__
+_MAJOR_MINOR = tuple(int(p) for p in DOLFINX_VERSION.split(".")[:2])
+_NEW_API = _MAJOR_MINOR >= (0, 10)
+
+if _NEW_API:
+    import dolfinx.io.gmsh as _gmsh_io
+else:  # 0.9
+    import dolfinx.io.gmshio as _gmsh_io
+
+
+def model_to_mesh(model, comm, rank: int, gdim: int = 3):
+    """gmsh model (built on ``rank``) -> (mesh, cell_tags, facet_tags), distributed."""
+    out = _gmsh_io.model_to_mesh(model, comm, rank, gdim=gdim)
+    if _NEW_API:
+        return out.mesh, out.cell_tags, out.facet_tags
+    return out[0], out[1], out[2]
+
+
+def quadrature_points(space) -> np.ndarray:
+    """Reference points of a quadrature space (a property in 0.10+, a method in 0.9)."""
+    pts = space.element.interpolation_points
+    return pts() if callable(pts) else pts
+
+
+def create_vector(space, form):
+    """A PETSc vector laid out like ``space`` (0.10+ takes the space, 0.9 the form)."""
+    if _NEW_API:
+        return dolfinx.fem.petsc.create_vector(space)
+    return dolfinx.fem.petsc.create_vector(form)
+
+
+def create_matrix(form):
+    return dolfinx.fem.petsc.create_matrix(form)

@@ -1,0 +1,166 @@
+r"""Constitutive laws as UFL expressions: compressible neo-Hookean elasticity and, on top of
+it, von Mises perfect plasticity in the multiplicative finite-strain setting.
+
+Units: MPa for moduli and stresses.
+
+Elasticity (Simo 1992; Simo & Hughes 1998, Sec. 9.2), with :math:`J = \det F_e = \det F`
+(plastic flow is isochoric) and the isochoric elastic left Cauchy-Green tensor
+:math:`\bar b_e = J^{-2/3} F_e F_e^T`:
+
+.. math::
+   \psi = \tfrac{\kappa}{2}\Big[\tfrac12 (J^2 - 1) - \ln J\Big]
+        + \tfrac{\mu}{2}\big(\operatorname{tr}\bar b_e - 3\big),
+   \qquad
+   \tau = \tfrac{\kappa}{2}(J^2 - 1)\,I + \mu\,\operatorname{dev}\bar b_e .
+
+For small strains :math:`\mu` and :math:`\kappa = \lambda + 2\mu/3` are the Lame shear and bulk
+moduli from E and nu. Without plasticity :math:`F_e = F` and this is the hyperelastic law.
+
+Plasticity (Simo 1992, Box 9.1): the history is the plastic metric
+:math:`G = \bar C_p^{-1} = J^{2/3} F^{-1} \bar b_e F^{-T}` (one symmetric tensor, identity in
+the undeformed state), so the elastic trial state of a step is
+:math:`\bar b_e^{tr} = J^{-2/3} F G_n F^T`. With :math:`s^{tr} = \mu\operatorname{dev}\bar b_e^{tr}`
+and :math:`f^{tr} = \|s^{tr}\| - \sqrt{2/3}\,\sigma_y`, the closed-form radial return is
+
+.. math::
+   s = s^{tr}\,\min\Big(1, \frac{\sqrt{2/3}\,\sigma_y}{\|s^{tr}\|}\Big), \qquad
+   \Delta\bar\varepsilon_p = \sqrt{2/3}\;\frac{\langle f^{tr}\rangle}{2\mu\, I_e},\quad
+   I_e = \tfrac13\operatorname{tr}\bar b_e^{tr},
+
+and :math:`\tau = \tfrac{\kappa}{2}(J^2 - 1) I + s`. The return lives in the compiled residual
+(``ufl.conditional``), so ``ufl.derivative`` gives the exactly consistent tangent. After a
+converged step the history becomes :math:`\bar b_e = s/\mu + x I` with x the real root of
+:math:`\det(s/\mu + x I) = 1` (Cardano), which keeps :math:`\det\bar b_e = 1` exactly
+(Simo's trace-preserving update drifts off it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import ufl
+
+_SQRT_2_3 = math.sqrt(2.0 / 3.0)
+
+
+@dataclass(frozen=True)
+class NeoHookean:
+    """Compressible neo-Hookean solid; E and mu, kappa in MPa."""
+
+    young: float
+    poisson: float
+
+    def __post_init__(self):
+        if self.young <= 0:
+            raise ValueError(f"young must be > 0, got {self.young}")
+        if not -1.0 < self.poisson < 0.5:
+            raise ValueError(f"poisson must be in (-1, 0.5), got {self.poisson}")
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.young / (2.0 * (1.0 + self.poisson))
+
+    @property
+    def lame_lambda(self) -> float:
+        nu = self.poisson
+        return self.young * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+
+    @property
+    def bulk_modulus(self) -> float:
+        return self.young / (3.0 * (1.0 - 2.0 * self.poisson))
+
+    def kirchhoff_volumetric(self, J):
+        """J U'(J) of the volumetric energy U = kappa/2 [(J^2-1)/2 - ln J]."""
+        return 0.5 * self.bulk_modulus * (J**2 - 1.0)
+
+    def pressure_of_volume_ratio(self, J):
+        """Cauchy pressure p = -tr(sigma)/3 at volume ratio J (works on floats and UFL)."""
+        return -0.5 * self.bulk_modulus * (J**2 - 1.0) / J
+
+    def kirchhoff(self, F, G=None):
+        """Kirchhoff stress; ``G`` is the plastic metric (None = identity, purely elastic)."""
+        J = ufl.det(F)
+        be = _isochoric_trial(F, G)
+        return self.kirchhoff_volumetric(J) * ufl.Identity(3) + self.shear_modulus * ufl.dev(be)
+
+
+def _isochoric_trial(F, G):
+    J = ufl.det(F)
+    FG = F if G is None else F * G
+    return J ** (-2.0 / 3.0) * FG * F.T
+
+
+@dataclass(frozen=True)
+class J2Plasticity:
+    """Von Mises perfect plasticity (no hardening) on a neo-Hookean solid; yield in MPa."""
+
+    elastic: NeoHookean
+    yield_stress: float
+
+    def __post_init__(self):
+        if self.yield_stress <= 0:
+            raise ValueError(f"yield_stress must be > 0, got {self.yield_stress}")
+
+    def _trial(self, F, G):
+        mu = self.elastic.shear_modulus
+        be_tr = _isochoric_trial(F, G)
+        s_tr = mu * ufl.dev(be_tr)
+        # |s_tr| is 0 in the undeformed state: the tiny regularisation keeps s_tr/|s_tr| and
+        # its derivative finite there; it is 1e-12 of mu, far below any yield stress.
+        norm = ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)
+        f_tr = norm - _SQRT_2_3 * self.yield_stress
+        return be_tr, s_tr, norm, f_tr
+
+    def deviator(self, F, G):
+        """Return-mapped Kirchhoff deviator s at F, given the previous plastic metric G."""
+        _, s_tr, norm, f_tr = self._trial(F, G)
+        return ufl.conditional(ufl.gt(f_tr, 0.0), _SQRT_2_3 * self.yield_stress / norm, 1.0) * s_tr
+
+    def kirchhoff(self, F, G):
+        J = ufl.det(F)
+        return self.elastic.kirchhoff_volumetric(J) * ufl.Identity(3) + self.deviator(F, G)
+
+    def yielding(self, F, G):
+        """1 where the trial state lies outside the yield surface, else 0."""
+        _, _, _, f_tr = self._trial(F, G)
+        return ufl.conditional(ufl.gt(f_tr, 0.0), 1.0, 0.0)
+
+    def plastic_strain_increment(self, F, G):
+        be_tr, _, _, f_tr = self._trial(F, G)
+        mu_bar = self.elastic.shear_modulus * ufl.tr(be_tr) / 3.0
+        return _SQRT_2_3 * ufl.max_value(f_tr, 0.0) / (2.0 * mu_bar)
+
+    def updated_metric(self, F, G):
+        """Plastic metric after the step, from det(s/mu + x I) = 1 solved in closed form."""
+        mu = self.elastic.shear_modulus
+        A = self.deviator(F, G) / mu
+        # det(A + xI) = x^3 + p x + det A for traceless A, p = -tr(A^2)/2 <= 0; set it to 1:
+        # x^3 + p x + q = 0, q = det A - 1 < 0. One real root (Cardano), written so that no
+        # cube root of a negative number and no cancellation occur: u1 u2 = -p^3/27 >= 0.
+        p = -0.5 * ufl.tr(A * A)
+        q = ufl.det(A) - 1.0
+        u1 = -0.5 * q + ufl.sqrt(0.25 * q**2 + p**3 / 27.0)
+        u2 = -(p**3) / 27.0 / u1
+        x = u1 ** (1.0 / 3.0) + u2 ** (1.0 / 3.0)
+        be = A + x * ufl.Identity(3)
+        Finv = ufl.inv(F)
+        return ufl.det(F) ** (2.0 / 3.0) * Finv * be * Finv.T
+
+
+def first_piola(kirchhoff, F):
+    """P = tau F^{-T}: the stress paired with Grad(v) in the reference configuration."""
+    return kirchhoff * ufl.inv(F).T
+
+
+def von_mises(kirchhoff, F):
+    """Cauchy von Mises stress sqrt(3/2) |dev sigma|, sigma = tau / J."""
+    sigma = kirchhoff / ufl.det(F)
+    return ufl.sqrt(1.5 * ufl.inner(ufl.dev(sigma), ufl.dev(sigma)))
+
+
+def material_from_scene(scene) -> NeoHookean | J2Plasticity:
+    elastic = NeoHookean(scene.material.young, scene.material.poisson)
+    if scene.material.yield_stress is None:
+        return elastic
+    return J2Plasticity(elastic, scene.material.yield_stress)

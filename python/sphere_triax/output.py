@@ -1,0 +1,146 @@
+"""Result files of a run: curves (CSV and HDF5), fields (XDMF), the resolved scene.
+
+Nothing is left half-written looking complete: tabular files are written to a temporary
+name and renamed (after every reported step, so a stopped run keeps what converged), and
+field files grow in ``DIR/fields.partial/`` which is renamed to ``DIR/fields/`` when the run
+ends. ``DIR/run.json`` says whether the run completed and why it stopped. Only rank 0
+writes the small files; the XDMF writer is collective.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import h5py
+import numpy as np
+from dolfinx import io as dio
+from mpi4py import MPI
+
+from sphere_triax import __version__, compat
+from sphere_triax.scene import Scene, scene_to_toml
+
+CSV_COLUMNS = ("step", "time", "d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "newton_its")
+#: Further per-step quantities, in curves.h5 only.
+EXTRA_COLUMNS = ("substeps", "cutbacks", "volume_ratio", "max_penetration", "wall_time")
+
+
+def git_sha() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def records_to_columns(records) -> dict[str, np.ndarray]:
+    cols = {
+        "step": np.array([r.step for r in records], dtype=np.int64),
+        "time": np.array([r.time for r in records]),
+        "newton_its": np.array([r.newton_iterations for r in records], dtype=np.int64),
+        "substeps": np.array([r.substeps for r in records], dtype=np.int64),
+        "cutbacks": np.array([r.cutbacks for r in records], dtype=np.int64),
+        "volume_ratio": np.array([r.volume_ratio for r in records]),
+        "max_penetration": np.array([r.max_penetration for r in records]),
+        "wall_time": np.array([r.wall_time for r in records]),
+    }
+    for i, a in enumerate("xyz"):
+        cols[f"d_{a}"] = np.array([r.displacement[i] for r in records])
+        cols[f"F_{a}"] = np.array([r.force[i] for r in records])
+    return cols
+
+
+class RunWriter:
+    """Writes one run's folder; every method is called on all ranks."""
+
+    def __init__(self, out_dir: str | Path, scene: Scene, problem, comm: MPI.Comm):
+        self.dir = Path(out_dir)
+        self.scene = scene
+        self.problem = problem
+        self.comm = comm
+        self.rank0 = comm.rank == 0
+        self.meta = {
+            "scene": scene_to_toml(scene),
+            "package_version": __version__,
+            "git_sha": git_sha() if self.rank0 else "",
+            "dolfinx_version": compat.DOLFINX_VERSION,
+            "num_cells": problem.octant.num_cells,
+            "num_dofs": problem.num_dofs(),
+            "mpi_size": comm.size,
+            "petsc_options": json.dumps(problem.options, sort_keys=True),
+        }
+        if self.rank0:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            for stale in ("run.json", "curves.csv", "curves.h5"):
+                (self.dir / stale).unlink(missing_ok=True)
+            shutil.rmtree(self.dir / "fields", ignore_errors=True)
+            shutil.rmtree(self.dir / "fields.partial", ignore_errors=True)
+            (self.dir / "fields.partial").mkdir()
+            _atomic_write_text(self.dir / "scene.toml", self.meta["scene"])
+        comm.barrier()
+        self._fields = None
+        if scene.output.field_interval > 0:
+            path = self.dir / "fields.partial" / "displacement.xdmf"
+            self._fields = dio.XDMFFile(comm, str(path), "w")
+            self._fields.write_mesh(problem.octant.mesh)
+        self._last_field_step = -1
+
+    def write_curves(self, records, status: str, wall_time: float) -> None:
+        if not self.rank0:
+            return
+        cols = records_to_columns(records)
+        lines = [",".join(CSV_COLUMNS)]
+        for k in range(len(records)):
+            row = [cols[c][k] for c in CSV_COLUMNS]
+            lines.append(",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row))
+        _atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
+        tmp = self.dir / "curves.h5.tmp"
+        with h5py.File(tmp, "w") as f:
+            for name in CSV_COLUMNS + EXTRA_COLUMNS:
+                f.create_dataset(name, data=cols[name])
+            for k, v in self.meta.items():
+                f.attrs[k] = v
+            f.attrs["status"] = status
+            f.attrs["wall_time"] = wall_time
+        os.replace(tmp, self.dir / "curves.h5")
+
+    def write_fields(self, step: int, time: float, last: bool = False) -> None:
+        interval = self.scene.output.field_interval
+        if self._fields is None or step == self._last_field_step:
+            return
+        if step % interval == 0 or last:
+            self._fields.write_function(self.problem.u, time)
+            self._last_field_step = step
+
+    def finish(self, outcome, wall_time: float) -> None:
+        if self._fields is not None:
+            self._fields.close()
+        self.comm.barrier()
+        status = "completed" if outcome.completed else "stopped"
+        self.write_curves(outcome.records, status, wall_time)
+        if self.rank0:
+            os.replace(self.dir / "fields.partial", self.dir / "fields")
+            summary = {
+                "status": status,
+                "message": outcome.message,
+                "reported_steps": len(outcome.records) - 1,
+                "wall_time_s": wall_time,
+                **{k: v for k, v in self.meta.items() if k != "scene"},
+            }
+            _atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")
+        self.comm.barrier()

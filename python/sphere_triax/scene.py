@@ -1,0 +1,356 @@
+"""A scene: the one way a user declares a simulation.
+
+A TOML file is parsed into frozen, validated dataclasses. Every key has a type, a default
+and a check; an unknown key, a wrong type or an impossible value raises :class:`SceneError`
+with one line that names the key (``material.poisson: must be < 0.5, got 0.5``). The CLI
+turns that into exit status 2 without a traceback.
+
+Units: mm, N, MPa, s (so stresses and moduli in MPa = N/mm^2, rates in mm/s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+AXES = ("x", "y", "z")
+
+
+class SceneError(ValueError):
+    """A user error in a scene: the message is one line naming the key and the problem."""
+
+
+@dataclass(frozen=True)
+class Particle:
+    """The undeformed sphere."""
+
+    radius: float = 0.5  # mm
+
+
+@dataclass(frozen=True)
+class Material:
+    """Compressible neo-Hookean elasticity, optionally with von Mises perfect plasticity."""
+
+    young: float = 10000.0  # MPa
+    poisson: float = 0.3
+    yield_stress: float | None = None  # MPa; None = purely elastic scene
+
+
+@dataclass(frozen=True)
+class Loading:
+    """Rigid frictionless walls moving inward at constant rates.
+
+    ``rates[i]`` is the inward speed of the wall normal to axis i; 0 is a fixed wall that
+    the particle may still bulge against. ``final_strain`` is d/R0 of the fastest wall.
+    The run reports at ``steps`` equal strain increments, or at ``output_strains`` if given.
+    """
+
+    rates: tuple[float, float, float] = (1.0, 1.0, 1.0)  # mm/s
+    walls: tuple[str, ...] = AXES
+    final_strain: float = 0.2
+    steps: int = 20
+    output_strains: tuple[float, ...] = ()
+
+    @property
+    def fastest_rate(self) -> float:
+        return max(self.rates)
+
+    def strains(self) -> tuple[float, ...]:
+        """Strains of the fastest wall at which results are reported (increasing, > 0)."""
+        if self.output_strains:
+            return self.output_strains
+        return tuple(self.final_strain * (k + 1) / self.steps for k in range(self.steps))
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """gmsh octant of the sphere; optional refinement around the contact poles."""
+
+    size: float = 0.05  # mm, element size away from the poles
+    degree: int = 2  # Lagrange degree of displacement (and of the geometry)
+    pole_size: float | None = None  # mm, element size at the poles of declared walls
+    pole_radius: float = 0.15  # mm, distance from a pole over which the size grows back
+    quadrature_degree: int | None = None  # None: 2 * degree - 1 (>= 2)
+
+    def resolved_pole_size(self) -> float:
+        return self.size if self.pole_size is None else self.pole_size
+
+    def resolved_quadrature_degree(self) -> int:
+        if self.quadrature_degree is not None:
+            return self.quadrature_degree
+        return max(2, 2 * self.degree - 1)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Penalty contact: pressure = penalty_factor * E / h_pole * penetration."""
+
+    penalty_factor: float = 100.0
+
+
+@dataclass(frozen=True)
+class Solver:
+    """Nonlinear and linear solver; ``petsc_options`` override the presets."""
+
+    linear_solver: str = "mumps"  # "mumps" (direct LU) or "gamg" (CG + algebraic multigrid)
+    max_newton_iterations: int = 25
+    rtol: float = 1e-10
+    atol: float = 1e-9  # N, nodal residual of the octant
+    line_search: str = "bt"
+    max_cutbacks: int = 8  # halvings of a load step before the run stops
+    petsc_options: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Output:
+    """What is written besides the curves."""
+
+    field_interval: int = 5  # write fields every n reported steps (and the last); 0 = never
+
+
+@dataclass(frozen=True)
+class Scene:
+    particle: Particle = field(default_factory=Particle)
+    material: Material = field(default_factory=Material)
+    loading: Loading = field(default_factory=Loading)
+    mesh: Mesh = field(default_factory=Mesh)
+    contact: Contact = field(default_factory=Contact)
+    solver: Solver = field(default_factory=Solver)
+    output: Output = field(default_factory=Output)
+
+    @property
+    def plastic(self) -> bool:
+        return self.material.yield_stress is not None
+
+    def wall_axes(self) -> tuple[int, ...]:
+        """Indices (0, 1, 2) of the declared walls, in x, y, z order."""
+        return tuple(i for i, a in enumerate(AXES) if a in self.loading.walls)
+
+    def final_time(self) -> float:
+        return self.loading.final_strain * self.particle.radius / self.loading.fastest_rate
+
+    def time_of_strain(self, strain: float) -> float:
+        return strain * self.particle.radius / self.loading.fastest_rate
+
+
+_SECTIONS = {
+    "particle": Particle,
+    "material": Material,
+    "loading": Loading,
+    "mesh": Mesh,
+    "contact": Contact,
+    "solver": Solver,
+    "output": Output,
+}
+
+
+def _fail(key: str, problem: str) -> None:
+    raise SceneError(f"{key}: {problem}")
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        _fail(key, f"must be a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        _fail(key, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _integer(key: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        _fail(key, f"must be an integer, got {type(value).__name__} {value!r}")
+    return int(value)
+
+
+def _string(key: str, value: Any) -> str:
+    if not isinstance(value, str):
+        _fail(key, f"must be a string, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _coerce(key: str, annotation: str, value: Any) -> Any:
+    """Convert a TOML value to the field's declared type, or fail naming the key."""
+    if annotation in ("float", "float | None"):
+        return _number(key, value)
+    if annotation in ("int", "int | None"):
+        return _integer(key, value)
+    if annotation == "str":
+        return _string(key, value)
+    if annotation.startswith("tuple[float"):
+        if not isinstance(value, list):
+            _fail(key, f"must be a list of numbers, got {type(value).__name__}")
+        return tuple(_number(f"{key}[{i}]", v) for i, v in enumerate(value))
+    if annotation.startswith("tuple[str"):
+        if not isinstance(value, list):
+            _fail(key, f"must be a list of strings, got {type(value).__name__}")
+        return tuple(_string(f"{key}[{i}]", v) for i, v in enumerate(value))
+    if annotation.startswith("dict[str, str]"):
+        if not isinstance(value, dict):
+            _fail(key, "must be a table of PETSc options")
+        out = {}
+        for k, v in value.items():
+            if isinstance(v, dict | list):
+                _fail(f"{key}.{k}", "must be a scalar PETSc option value")
+            out[str(k)] = str(v).lower() if isinstance(v, bool) else str(v)
+        return out
+    raise AssertionError(f"unhandled annotation {annotation} for {key}")  # programming error
+
+
+def _section(name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        _fail(name, "must be a table")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in table.items():
+        if key not in fields:
+            _fail(f"{name}.{key}", f"unknown key (known: {', '.join(fields)})")
+        kwargs[key] = _coerce(f"{name}.{key}", str(fields[key].type), value)
+    return cls(**kwargs)
+
+
+def _validate(scene: Scene) -> None:
+    p, m, ld, me, c, s, o = (
+        scene.particle,
+        scene.material,
+        scene.loading,
+        scene.mesh,
+        scene.contact,
+        scene.solver,
+        scene.output,
+    )
+    if p.radius <= 0:
+        _fail("particle.radius", f"must be > 0, got {p.radius}")
+    if m.young <= 0:
+        _fail("material.young", f"must be > 0, got {m.young}")
+    if not -1.0 < m.poisson < 0.5:
+        _fail("material.poisson", f"must be in (-1, 0.5), got {m.poisson}")
+    if m.yield_stress is not None and m.yield_stress <= 0:
+        _fail("material.yield_stress", f"must be > 0, got {m.yield_stress}")
+    if len(ld.rates) != 3:
+        _fail("loading.rates", f"must have 3 entries (x, y, z), got {len(ld.rates)}")
+    if any(r < 0 for r in ld.rates):
+        _fail("loading.rates", f"must be >= 0 (inward speeds), got {list(ld.rates)}")
+    if not ld.walls:
+        _fail("loading.walls", "must declare at least one wall")
+    for w in ld.walls:
+        if w not in AXES:
+            _fail("loading.walls", f"unknown wall {w!r} (known: x, y, z)")
+    if len(set(ld.walls)) != len(ld.walls):
+        _fail("loading.walls", f"lists a wall twice: {list(ld.walls)}")
+    for i, a in enumerate(AXES):
+        if ld.rates[i] > 0 and a not in ld.walls:
+            _fail("loading.rates", f"wall {a} moves at {ld.rates[i]} mm/s but is not in loading.walls")
+    if max(ld.rates[i] for i in scene.wall_axes()) <= 0:
+        _fail("loading.rates", "no declared wall moves: nothing loads the particle")
+    if not 0 < ld.final_strain < 1:
+        _fail("loading.final_strain", f"must be in (0, 1), got {ld.final_strain}")
+    if ld.steps < 1:
+        _fail("loading.steps", f"must be >= 1, got {ld.steps}")
+    if ld.output_strains:
+        st = ld.output_strains
+        if any(b <= a for a, b in zip(st, st[1:], strict=False)) or st[0] <= 0:
+            _fail("loading.output_strains", "must be positive and strictly increasing")
+        if st[-1] >= 1:
+            _fail("loading.output_strains", f"must stay below 1, got {st[-1]}")
+    if me.size <= 0 or me.size >= p.radius:
+        _fail("mesh.size", f"must be in (0, particle.radius), got {me.size}")
+    if me.degree not in (1, 2, 3):
+        _fail("mesh.degree", f"must be 1, 2 or 3, got {me.degree}")
+    if me.pole_size is not None and not 0 < me.pole_size <= me.size:
+        _fail("mesh.pole_size", f"must be in (0, mesh.size], got {me.pole_size}")
+    if me.pole_radius <= 0:
+        _fail("mesh.pole_radius", f"must be > 0, got {me.pole_radius}")
+    if me.quadrature_degree is not None and not 1 <= me.quadrature_degree <= 12:
+        _fail("mesh.quadrature_degree", f"must be in [1, 12], got {me.quadrature_degree}")
+    if c.penalty_factor <= 0:
+        _fail("contact.penalty_factor", f"must be > 0, got {c.penalty_factor}")
+    if s.linear_solver not in ("mumps", "gamg"):
+        _fail("solver.linear_solver", f"must be 'mumps' or 'gamg', got {s.linear_solver!r}")
+    if s.max_newton_iterations < 1:
+        _fail("solver.max_newton_iterations", f"must be >= 1, got {s.max_newton_iterations}")
+    if s.rtol <= 0 or s.atol <= 0:
+        _fail("solver.rtol" if s.rtol <= 0 else "solver.atol", "must be > 0")
+    if s.line_search not in ("bt", "basic", "l2", "cp"):
+        _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
+    if s.max_cutbacks < 0:
+        _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
+    if o.field_interval < 0:
+        _fail("output.field_interval", f"must be >= 0, got {o.field_interval}")
+
+
+def scene_from_dict(data: dict[str, Any]) -> Scene:
+    """Build and validate a scene from a parsed TOML document."""
+    sections = {}
+    for name, table in data.items():
+        if name not in _SECTIONS:
+            _fail(name, f"unknown section (known: {', '.join(_SECTIONS)})")
+        sections[name] = _section(name, _SECTIONS[name], table)
+    scene = Scene(**sections)
+    _validate(scene)
+    return scene
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read a scene file; every failure is a one-line SceneError."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"{path}: scene file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"{path}: not valid TOML ({e})") from None
+    return scene_from_dict(data)
+
+
+def with_overrides(scene: Scene, **sections: dict[str, Any]) -> Scene:
+    """A copy of ``scene`` with some keys replaced, validated like a file (for tests, studies)."""
+    data = scene_to_dict(scene)
+    for name, values in sections.items():
+        data.setdefault(name, {}).update(values)
+    return scene_from_dict(data)
+
+
+def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:
+    """The resolved scene as plain TOML-able data (None values are left out)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in _SECTIONS:
+        section = getattr(scene, name)
+        table = {}
+        for f in dataclasses.fields(section):
+            v = getattr(section, f.name)
+            if v is None:
+                continue
+            table[f.name] = list(v) if isinstance(v, tuple) else v
+        out[name] = table
+    return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def scene_to_toml(scene: Scene) -> str:
+    """TOML text of the resolved scene; ``load_scene`` reads it back to an equal scene."""
+    lines = ["# resolved sphere-triax scene (units: mm, N, MPa, s)"]
+    for name, table in scene_to_dict(scene).items():
+        lines.append(f"\n[{name}]")
+        nested = {k: v for k, v in table.items() if isinstance(v, dict)}
+        for k, v in table.items():
+            if k not in nested:
+                lines.append(f"{k} = {_toml_value(v)}")
+        for k, v in nested.items():
+            lines.append(f"\n[{name}.{k}]")
+            lines.extend(f'"{kk}" = {_toml_value(vv)}' for kk, vv in v.items())
+    return "\n".join(lines) + "\n"

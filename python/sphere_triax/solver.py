@@ -1,0 +1,310 @@
+"""The discrete problem of one scene and its PETSc SNES Newton solver.
+
+The residual is composed from what the scene declares: the bulk term of its material, one
+penalty term per declared wall, symmetry conditions on the three planes. An elastic scene
+allocates no plastic history. The whole evolving state (displacement, history fields,
+time) is copied by :meth:`ParticleProblem.checkpoint` and put back by
+:meth:`ParticleProblem.restore`, which is what load-step cutbacks and restarts build on;
+the linear solver is a PETSc option set (MUMPS LU, or Krylov with GAMG) chosen by the scene.
+
+Units: mm, N, MPa, s.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import basix.ufl
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from sphere_triax import compat
+from sphere_triax.contact import OCTANT_TO_PARTICLE_FORCE, RigidWalls
+from sphere_triax.material import (
+    J2Plasticity,
+    NeoHookean,
+    first_piola,
+    material_from_scene,
+    von_mises,
+)
+from sphere_triax.mesh import FACET_TAGS, OctantMesh
+from sphere_triax.scene import Scene
+
+_PREFIX_COUNTER = itertools.count()
+
+LINEAR_SOLVERS = {
+    "mumps": {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"},
+    "gamg": {
+        "ksp_type": "gmres",
+        "ksp_rtol": "1e-10",
+        "ksp_max_it": "2000",
+        "ksp_gmres_restart": "200",
+        "pc_type": "gamg",
+        "pc_gamg_type": "agg",
+        "mg_levels_ksp_type": "chebyshev",
+        "mg_levels_pc_type": "jacobi",
+    },
+}
+
+
+def petsc_options(scene: Scene, extra: dict[str, str] | None = None) -> dict[str, str]:
+    """The resolved SNES/KSP options: presets, then the scene's, then the command line's."""
+    s = scene.solver
+    opts = {
+        "snes_type": "newtonls",
+        "snes_linesearch_type": s.line_search,
+        "snes_rtol": repr(s.rtol),
+        "snes_atol": repr(s.atol),
+        "snes_stol": "0",  # no 'converged' on a tiny line-search step
+        "snes_max_it": str(s.max_newton_iterations),
+        "snes_divergence_tolerance": "-1",
+    }
+    opts.update(LINEAR_SOLVERS[s.linear_solver])
+    opts.update(s.petsc_options)
+    opts.update(extra or {})
+    return opts
+
+
+@dataclass
+class ProblemState:
+    """Everything that evolves during a run, as plain arrays (local to this rank)."""
+
+    time: float
+    arrays: dict[str, np.ndarray]
+
+
+@dataclass
+class StepResult:
+    converged: bool
+    iterations: int
+    reason: int
+    residual_norms: list[float]
+
+
+class ParticleProblem:
+    """Octant of one particle between rigid walls: forms, history, SNES and measurements."""
+
+    def __init__(self, scene: Scene, octant: OctantMesh, extra_options=None):
+        self.scene = scene
+        self.octant = octant
+        mesh = octant.mesh
+        self.comm = mesh.comm
+        degree = scene.mesh.degree
+        self.quadrature_degree = scene.mesh.resolved_quadrature_degree()
+
+        self.V = fem.functionspace(mesh, ("Lagrange", degree, (3,)))
+        self.u = fem.Function(self.V, name="displacement")
+        v = ufl.TestFunction(self.V)
+        du = ufl.TrialFunction(self.V)
+
+        dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": self.quadrature_degree})
+        ds = ufl.Measure(
+            "ds",
+            domain=mesh,
+            subdomain_data=octant.facet_tags,
+            metadata={"quadrature_degree": 2 * degree},
+        )
+        ds_curved = ds(FACET_TAGS["curved_surface"])
+        self.dx = dx
+
+        F = ufl.Identity(3) + ufl.grad(self.u)
+        self.F = F
+        self.material: NeoHookean | J2Plasticity = material_from_scene(scene)
+        self.history: dict[str, fem.Function] = {}
+        if isinstance(self.material, J2Plasticity):
+            self._make_history(mesh)
+            tau = self.material.kirchhoff(F, self.history["plastic_metric"])
+        else:
+            tau = self.material.kirchhoff(F)
+        self.kirchhoff = tau
+
+        penalty = scene.contact.penalty_factor * scene.material.young / octant.pole_size
+        self.walls = RigidWalls(mesh, scene.wall_axes(), octant.radius, penalty, ds_curved)
+
+        self.residual_ufl = ufl.inner(first_piola(tau, F), ufl.grad(v)) * dx + self.walls.residual(
+            self.u, v
+        )
+        self.jacobian_ufl = ufl.derivative(self.residual_ufl, self.u, du)
+        self.residual = fem.form(self.residual_ufl)
+        self.jacobian = fem.form(self.jacobian_ufl)
+        self.walls.compile_forces(self.u)
+        self._volume = fem.form(ufl.det(F) * dx)
+        self.reference_volume = self.comm.allreduce(
+            fem.assemble_scalar(fem.form(1.0 * dx)), op=MPI.SUM
+        )
+
+        self.bcs = self._symmetry_conditions()
+        self._surface_dofs = fem.locate_dofs_topological(
+            self.V, 2, octant.facet_tags.find(FACET_TAGS["curved_surface"])
+        )
+        self._dof_coords = self.V.tabulate_dof_coordinates()
+        self.time = 0.0
+        self.options = petsc_options(scene, extra_options)
+        self._make_snes()
+
+    # -- construction -------------------------------------------------------------------
+    def _make_history(self, mesh) -> None:
+        """Plastic metric G (identity at rest) and equivalent plastic strain, at the
+        quadrature points of ``dx``; their updates are compiled Expressions."""
+        cell = mesh.basix_cell()
+        q = self.quadrature_degree
+        Qt = fem.functionspace(
+            mesh, basix.ufl.quadrature_element(cell, value_shape=(3, 3), degree=q)
+        )
+        Qs = fem.functionspace(mesh, basix.ufl.quadrature_element(cell, value_shape=(), degree=q))
+        G = fem.Function(Qt, name="plastic_metric")
+        G.x.array.reshape(-1, 9)[:] = np.eye(3).ravel()
+        ep = fem.Function(Qs, name="equivalent_plastic_strain")
+        self.history = {"plastic_metric": G, "equivalent_plastic_strain": ep}
+        points = compat.quadrature_points(Qt)
+        F = ufl.Identity(3) + ufl.grad(self.u)
+        self._history_next = {k: fem.Function(f.function_space) for k, f in self.history.items()}
+        self._history_updates = {
+            "plastic_metric": fem.Expression(self.material.updated_metric(F, G), points),
+            "equivalent_plastic_strain": fem.Expression(
+                ep + self.material.plastic_strain_increment(F, G), points
+            ),
+        }
+        self.quadrature_space = Qs
+        self._yielded_expr = fem.Expression(self.material.yielding(F, G), points)
+
+    def _symmetry_conditions(self):
+        """u_i = 0 on the plane x_i = 0, for i = x, y, z (always: they remove rigid modes)."""
+        bcs = []
+        for i in range(3):
+            facets = self.octant.facet_tags.find(self.octant.symmetry_tag(i))
+            Vi = self.V.sub(i)
+            dofs = fem.locate_dofs_topological(Vi, 2, facets)
+            bcs.append(fem.dirichletbc(PETSc.ScalarType(0.0), dofs, Vi))
+        return bcs
+
+    def _make_snes(self) -> None:
+        self.prefix = f"sphere_triax_{next(_PREFIX_COUNTER)}_"
+        opts = PETSc.Options()
+        for k, v in self.options.items():
+            opts[self.prefix + k] = v
+        self.b = compat.create_vector(self.V, self.residual)
+        self.A = compat.create_matrix(self.jacobian)
+        self.x = self.u.x.petsc_vec.copy()
+        snes = PETSc.SNES().create(self.comm)
+        snes.setOptionsPrefix(self.prefix)
+        snes.setFunction(self._assemble_residual, self.b)
+        snes.setJacobian(self._assemble_jacobian, self.A, self.A)
+        snes.setFromOptions()
+        if self.scene.solver.linear_solver == "gamg":
+            self.A.setNearNullSpace(self._rigid_body_modes())
+        self._residual_norms: list[float] = []
+        snes.setMonitor(lambda _s, _it, norm: self._residual_norms.append(float(norm)))
+        self.snes = snes
+
+    def _rigid_body_modes(self):
+        """Translations and rotations: the near-nullspace GAMG needs for elasticity."""
+        x = self._dof_coords[: self.V.dofmap.index_map.size_local]
+        n = x.shape[0]
+        basis = [self.u.x.petsc_vec.duplicate() for _ in range(6)]
+        arrays = [np.zeros((n, 3)) for _ in range(6)]
+        for i in range(3):
+            arrays[i][:, i] = 1.0
+        arrays[3][:, 0], arrays[3][:, 1] = -x[:, 1], x[:, 0]
+        arrays[4][:, 0], arrays[4][:, 2] = x[:, 2], -x[:, 0]
+        arrays[5][:, 1], arrays[5][:, 2] = -x[:, 2], x[:, 1]
+        for vec, arr in zip(basis, arrays, strict=True):
+            vec.array[:] = arr.ravel()
+        from dolfinx.la import orthonormalize  # noqa: PLC0415 (only GAMG needs it)
+
+        orthonormalize(basis)
+        return PETSc.NullSpace().create(vectors=basis, comm=self.comm)
+
+    # -- SNES callbacks -----------------------------------------------------------------
+    def _set_u(self, x) -> None:
+        x.copy(self.u.x.petsc_vec)
+        self.u.x.scatter_forward()
+
+    def _assemble_residual(self, _snes, x, b) -> None:
+        self._set_u(x)
+        with b.localForm() as b_local:
+            b_local.set(0.0)
+        fem.petsc.assemble_vector(b, self.residual)
+        fem.petsc.apply_lifting(b, [self.jacobian], [self.bcs], [x], -1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fem.petsc.set_bc(b, self.bcs, x, -1.0)
+
+    def _assemble_jacobian(self, _snes, x, A, _P) -> None:
+        self._set_u(x)
+        A.zeroEntries()
+        fem.petsc.assemble_matrix(A, self.jacobian, self.bcs)
+        A.assemble()
+
+    # -- stepping -----------------------------------------------------------------------
+    def set_time(self, t: float) -> None:
+        """Place the walls at d_i = v_i t."""
+        self.time = t
+        self.walls.set_displacements(self.wall_displacements(t))
+
+    def wall_displacements(self, t: float) -> np.ndarray:
+        d = np.zeros(3)
+        for i in self.walls.axes:
+            d[i] = self.scene.loading.rates[i] * t
+        return d
+
+    def solve(self) -> StepResult:
+        """Newton from the current displacement; on failure ``u`` holds the failed iterate
+        (the caller restores a checkpoint)."""
+        self._residual_norms.clear()
+        self.u.x.petsc_vec.copy(self.x)
+        self.snes.solve(None, self.x)
+        self._set_u(self.x)
+        reason = self.snes.getConvergedReason()
+        norms = list(self._residual_norms)
+        finite = bool(np.all(np.isfinite(self.u.x.array)))
+        finite = self.comm.allreduce(finite, op=MPI.LAND)
+        return StepResult(reason > 0 and finite, self.snes.getIterationNumber(), reason, norms)
+
+    def commit(self) -> None:
+        """Advance the history to the converged state (no-op for elastic scenes)."""
+        for name, expr in self._history_updates.items() if self.history else ():
+            self._history_next[name].interpolate(expr)
+        for name, f in self.history.items():
+            f.x.array[:] = self._history_next[name].x.array
+            f.x.scatter_forward()
+
+    def checkpoint(self) -> ProblemState:
+        arrays = {"displacement": self.u.x.array.copy()}
+        arrays.update({k: f.x.array.copy() for k, f in self.history.items()})
+        return ProblemState(self.time, arrays)
+
+    def restore(self, state: ProblemState) -> None:
+        self.u.x.array[:] = state.arrays["displacement"]
+        for k, f in self.history.items():
+            f.x.array[:] = state.arrays[k]
+        self.set_time(state.time)
+
+    # -- measurements -------------------------------------------------------------------
+    def wall_forces(self) -> np.ndarray:
+        return self.walls.forces(self.comm)
+
+    def volume_ratio(self) -> float:
+        """V / V0 of the particle (the octant's share is the same fraction)."""
+        vol = self.comm.allreduce(fem.assemble_scalar(self._volume), op=MPI.SUM)
+        return vol / self.reference_volume
+
+    def max_penetration(self) -> float:
+        return self.walls.max_penetration(self.u, self._surface_dofs, self._dof_coords, self.comm)
+
+    def num_dofs(self) -> int:
+        im = self.V.dofmap.index_map
+        return im.size_global * self.V.dofmap.index_map_bs
+
+    def assembled_integrals(self) -> dict[str, list]:
+        """Integral types and subdomain ids of the compiled residual (what it assembles)."""
+        out = {}
+        for itg in self.residual_ufl.integrals():
+            out.setdefault(itg.integral_type(), []).append(itg.subdomain_id())
+        return out
+
+
+__all__ = ["OCTANT_TO_PARTICLE_FORCE", "ParticleProblem", "petsc_options", "von_mises"]
