@@ -277,6 +277,15 @@ class ParticleProblem:
         arrays.update({k: f.x.array.copy() for k, f in self.history.items()})
         return ProblemState(self.time, arrays)
 
+    def predict(self, current: ProblemState, previous: ProblemState | None, t: float) -> None:
+        """Initial guess for time t: linear extrapolation of the last two converged states
+        (it shortens the contact active-set search). Without a previous state, keep u."""
+        if previous is None or current.time <= previous.time:
+            return
+        u_now, u_before = current.arrays["displacement"], previous.arrays["displacement"]
+        factor = (t - current.time) / (current.time - previous.time)
+        self.u.x.array[:] = u_now + factor * (u_now - u_before)
+
     def restore(self, state: ProblemState) -> None:
         self.u.x.array[:] = state.arrays["displacement"]
         for k, f in self.history.items():

@@ -81,6 +81,7 @@ def run_loading(
     previous_target = 0.0
     dt = targets[0]
     max_cutbacks = scene.solver.max_cutbacks
+    previous = None  # the converged state before the current one, for the predictor
     for k, (target, strain) in enumerate(zip(targets, strains, strict=True), start=1):
         interval = target - previous_target
         dt = min(dt, interval)
@@ -91,11 +92,13 @@ def run_loading(
             if target - (t + dt_try) < 0.1 * dt_try:
                 dt_try = target - t
             state = problem.checkpoint()
+            problem.predict(state, previous, t + dt_try)
             problem.set_time(t + dt_try)
             result = problem.solve()
             strain_try = (t + dt_try) * scene.loading.fastest_rate / scene.particle.radius
             if result.converged:
                 problem.commit()
+                previous = state
                 t += dt_try
                 its_total += result.iterations
                 substeps += 1

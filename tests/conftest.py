@@ -1,0 +1,44 @@
+"""Shared test set-up: the DOLFINx habits (collect garbage and synchronise after each test,
+temporary folders made on rank 0 and broadcast) and small scene builders."""
+
+from __future__ import annotations
+
+import gc
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
+from mpi4py import MPI  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(autouse=True)
+def _collective_cleanup():
+    yield
+    gc.collect()
+    MPI.COMM_WORLD.barrier()
+
+
+@pytest.fixture
+def shared_tmp():
+    """A temporary folder made on rank 0 and shared with every rank."""
+    comm = MPI.COMM_WORLD
+    path = tempfile.mkdtemp(prefix="sphere-triax-") if comm.rank == 0 else None
+    path = comm.bcast(path, root=0)
+    yield Path(path)
+
+
+def mpirun() -> list[str]:
+    """The venv's mpirun (mpich from the dolfinx-solver-real wheel), else the system's."""
+    for cand in (VENV_BIN / "mpirun", VENV_BIN / "mpiexec"):
+        if cand.exists():
+            return [str(cand)]
+    return ["mpirun"]

@@ -1,0 +1,121 @@
+"""Scenes: defaults, round trip, and one clear line with exit status 2 for every bad scene."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from sphere_triax.cli import main
+from sphere_triax.scene import (
+    Scene,
+    SceneError,
+    load_scene,
+    scene_from_dict,
+    scene_to_toml,
+)
+
+ISSUE_EXAMPLE = """
+[particle]
+radius = 0.5            # mm
+[material]
+young = 10000.0         # MPa
+poisson = 0.3
+# yield_stress = 100.0
+[loading]
+rates = [1.0, 1.0, 1.0]
+final_strain = 0.2
+[mesh]
+size = 0.05
+degree = 2
+"""
+
+
+def test_issue_example_is_a_complete_scene(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(ISSUE_EXAMPLE)
+    scene = load_scene(path)
+    assert scene.loading.walls == ("x", "y", "z")
+    assert not scene.plastic
+    assert scene.final_time() == pytest.approx(0.2 * 0.5 / 1.0)
+
+
+def test_resolved_scene_round_trips(tmp_path):
+    scene = scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.4},
+            "loading": {"rates": [0.0, 0.0, 2.0], "walls": ["z"], "output_strains": [0.1, 0.2]},
+            "solver": {"petsc_options": {"mat_mumps_icntl_14": 80, "ksp_view": True}},
+        }
+    )
+    path = tmp_path / "resolved.toml"
+    path.write_text(scene_to_toml(scene))
+    assert load_scene(path) == scene
+
+
+# (TOML text, the key the message must name, a word the message must contain)
+BAD_SCENES = [
+    ("[particle]\nradius = -0.5", "particle.radius", "> 0"),
+    ("[material]\npoisson = 0.5", "material.poisson", "0.5"),
+    ("[material]\npoisson = 0.7", "material.poisson", "0.5"),
+    ("[material]\nyoung = 'stiff'", "material.young", "number"),
+    ("[material]\nyield_stress = -1.0", "material.yield_stress", "> 0"),
+    ("[material]\nyoung_modulus = 1.0", "material.young_modulus", "unknown key"),
+    ("[partikel]\nradius = 0.5", "partikel", "unknown section"),
+    ("[loading]\nrates = [1.0, 1.0]", "loading.rates", "3 entries"),
+    ("[loading]\nrates = [1.0, -1.0, 1.0]", "loading.rates", ">= 0"),
+    ("[loading]\nrates = [0.0, 0.0, 0.0]", "loading.rates", "nothing loads"),
+    ("[loading]\nwalls = ['z']", "loading.rates", "not in loading.walls"),
+    ("[loading]\nwalls = ['z', 'w']\nrates = [0.0, 0.0, 1.0]", "loading.walls", "unknown wall"),
+    ("[loading]\nfinal_strain = 1.5", "loading.final_strain", "(0, 1)"),
+    ("[loading]\nsteps = 2.5", "loading.steps", "integer"),
+    ("[loading]\noutput_strains = [0.2, 0.1]", "loading.output_strains", "increasing"),
+    ("[mesh]\nsize = 0.0", "mesh.size", "(0, particle.radius)"),
+    ("[mesh]\ndegree = 5", "mesh.degree", "1, 2 or 3"),
+    ("[mesh]\npole_size = 0.1\nsize = 0.05", "mesh.pole_size", "mesh.size"),
+    ("[solver]\nlinear_solver = 'cholesky'", "solver.linear_solver", "mumps"),
+    ("[contact]\npenalty_factor = 0", "contact.penalty_factor", "> 0"),
+    ("[material\nyoung = 1", "", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,key,word", BAD_SCENES, ids=[b[1] or "toml" for b in BAD_SCENES])
+def test_bad_scene_rejected_with_one_line(tmp_path, capsys, text, key, word):
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "\n")
+    status = main(["run", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1, err
+    assert err.startswith("sphere-triax: error: ")
+    assert key in err and word in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_scene_messages_are_distinct():
+    messages = set()
+    for text, _, _ in BAD_SCENES:
+        try:
+            import tomllib
+
+            scene_from_dict(tomllib.loads(text))
+        except (SceneError, tomllib.TOMLDecodeError) as e:
+            messages.add(str(e))
+    assert len(messages) == len(BAD_SCENES)
+
+
+def test_missing_scene_file_exit_2_no_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "sphere_triax.cli", "run", str(tmp_path / "nope.toml"), "--out", "x"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "scene file not found" in proc.stderr
+
+
+def test_defaults_are_the_paper_particle():
+    s = Scene()
+    assert (s.particle.radius, s.material.young) == (0.5, 10000.0)
