@@ -13,8 +13,9 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
 from mpi4py import MPI  # noqa: E402
+
+from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent

@@ -3,7 +3,6 @@ declared wall and, for an elastic scene, no plastic history."""
 
 from __future__ import annotations
 
-import ufl
 from ufl.algorithms import expand_derivatives
 from ufl.classes import Conditional, MaxValue
 from ufl.corealg.traversal import unique_pre_traversal

@@ -107,7 +107,15 @@ def test_bad_scene_messages_are_distinct():
 
 def test_missing_scene_file_exit_2_no_traceback(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "sphere_triax.cli", "run", str(tmp_path / "nope.toml"), "--out", "x"],
+        [
+            sys.executable,
+            "-m",
+            "sphere_triax.cli",
+            "run",
+            str(tmp_path / "nope.toml"),
+            "--out",
+            "x",
+        ],
         capture_output=True,
         text=True,
     )

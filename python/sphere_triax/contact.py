@@ -55,9 +55,7 @@ class RigidWalls:
 
     def compile_forces(self, u) -> None:
         self._force_forms = {
-            i: fem.form(
-                OCTANT_TO_PARTICLE_FORCE * self.penalty * self.penetration(u, i) * self._ds
-            )
+            i: fem.form(OCTANT_TO_PARTICLE_FORCE * self.penalty * self.penetration(u, i) * self._ds)
             for i in self.axes
         }
 

@@ -66,9 +66,7 @@ def _pole_refinement(radius: float, scene: Scene) -> None:
         centre[axis] = radius
         poles += [
             t
-            for _, t in gmsh.model.getEntitiesInBoundingBox(
-                *(centre - eps), *(centre + eps), dim=0
-            )
+            for _, t in gmsh.model.getEntitiesInBoundingBox(*(centre - eps), *(centre + eps), dim=0)
         ]
     distance = gmsh.model.mesh.field.add("Distance")
     gmsh.model.mesh.field.setNumbers(distance, "PointsList", poles)

@@ -107,7 +107,9 @@ class RunWriter:
         lines = [",".join(CSV_COLUMNS)]
         for k in range(len(records)):
             row = [cols[c][k] for c in CSV_COLUMNS]
-            lines.append(",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row))
+            lines.append(
+                ",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row)
+            )
         _atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
         tmp = self.dir / "curves.h5.tmp"
         with h5py.File(tmp, "w") as f:

@@ -243,7 +243,9 @@ def _validate(scene: Scene) -> None:
         _fail("loading.walls", f"lists a wall twice: {list(ld.walls)}")
     for i, a in enumerate(AXES):
         if ld.rates[i] > 0 and a not in ld.walls:
-            _fail("loading.rates", f"wall {a} moves at {ld.rates[i]} mm/s but is not in loading.walls")
+            _fail(
+                "loading.rates", f"wall {a} moves at {ld.rates[i]} mm/s but is not in loading.walls"
+            )
     if max(ld.rates[i] for i in scene.wall_axes()) <= 0:
         _fail("loading.rates", "no declared wall moves: nothing loads the particle")
     if not 0 < ld.final_strain < 1:

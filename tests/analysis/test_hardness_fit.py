@@ -3,6 +3,7 @@
 import h5py
 import numpy as np
 import pytest
+
 from sphere_triax.analysis.hardness_fit import (
     CURVE_COLUMNS,
     Run,

@@ -4,6 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
+
 from sphere_triax.analysis import truncated_sphere as ts
 from sphere_triax.analysis.truncated_sphere import (
     StrainDependentHardness,
