@@ -17,15 +17,21 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import ufl
+from dolfinx import fem
 from dolfinx import io as dio
 from mpi4py import MPI
 
 from sphere_triax import __version__, compat
 from sphere_triax.scene import Scene, scene_to_toml
 
-CSV_COLUMNS = ("step", "time", "d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "newton_its")
-#: Further per-step quantities, in curves.h5 only.
-EXTRA_COLUMNS = ("substeps", "cutbacks", "volume_ratio", "max_penetration", "wall_time")
+#: The foundation columns, then the particle state (V/V0, free surface, plastic volume).
+CSV_COLUMNS = (
+    "step", "time", "d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "newton_its",
+    "volume_ratio", "free_surface_fraction", "plastic_volume_fraction",
+)  # fmt: skip
+#: Further per-step quantities, in curves.h5 only (plus coalesced_<a>-<b> flags).
+EXTRA_COLUMNS = ("substeps", "cutbacks", "max_penetration", "wall_time")
 
 
 def git_sha() -> str:
@@ -58,11 +64,47 @@ def records_to_columns(records) -> dict[str, np.ndarray]:
         "volume_ratio": np.array([r.volume_ratio for r in records]),
         "max_penetration": np.array([r.max_penetration for r in records]),
         "wall_time": np.array([r.wall_time for r in records]),
+        "free_surface_fraction": np.array([r.free_surface_fraction for r in records]),
+        "plastic_volume_fraction": np.array([r.plastic_volume_fraction for r in records]),
     }
+    for key in records[-1].coalesced:
+        cols[f"coalesced_{key}"] = np.array([r.coalesced.get(key, False) for r in records], int)
     for i, a in enumerate("xyz"):
         cols[f"d_{a}"] = np.array([r.displacement[i] for r in records])
         cols[f"F_{a}"] = np.array([r.force[i] for r in records])
     return cols
+
+
+class FieldWriter:
+    """Displacement and the scalar fields of the problem, in one XDMF file.
+
+    Quadrature data cannot be written directly: each field is L2-projected to DG0, which for
+    piecewise constants is the cell average (a diagonal mass matrix, assembled once)."""
+
+    def __init__(self, path: Path, problem, comm: MPI.Comm):
+        mesh = problem.octant.mesh
+        W = fem.functionspace(mesh, ("DG", 0))
+        w = ufl.TestFunction(W)
+        self.num_owned = mesh.topology.index_map(3).size_local
+        volume = fem.assemble_vector(fem.form(w * problem.dx)).array[: self.num_owned]
+        self._inv_volume = 1.0 / volume
+        exprs = problem.field_expressions()
+        self._functions = {name: fem.Function(W, name=name) for name in exprs}
+        self._forms = {name: fem.form(e * w * problem.dx) for name, e in exprs.items()}
+        self.u = problem.u
+        self._file = dio.XDMFFile(comm, str(path), "w")
+        self._file.write_mesh(mesh)
+
+    def write(self, t: float) -> None:
+        self._file.write_function(self.u, t)
+        for name, f in self._functions.items():
+            cell_integral = fem.assemble_vector(self._forms[name]).array[: self.num_owned]
+            f.x.array[: self.num_owned] = cell_integral * self._inv_volume
+            f.x.scatter_forward()
+            self._file.write_function(f, t)
+
+    def close(self) -> None:
+        self._file.close()
 
 
 class RunWriter:
@@ -95,9 +137,8 @@ class RunWriter:
         comm.barrier()
         self._fields = None
         if scene.output.field_interval > 0:
-            path = self.dir / "fields.partial" / "displacement.xdmf"
-            self._fields = dio.XDMFFile(comm, str(path), "w")
-            self._fields.write_mesh(problem.octant.mesh)
+            path = self.dir / "fields.partial" / "fields.xdmf"
+            self._fields = FieldWriter(path, problem, comm)
         self._last_field_step = -1
 
     def write_curves(self, records, status: str, wall_time: float) -> None:
@@ -113,8 +154,8 @@ class RunWriter:
         _atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
         tmp = self.dir / "curves.h5.tmp"
         with h5py.File(tmp, "w") as f:
-            for name in CSV_COLUMNS + EXTRA_COLUMNS:
-                f.create_dataset(name, data=cols[name])
+            for name, values in cols.items():
+                f.create_dataset(name, data=values)
             for k, v in self.meta.items():
                 f.attrs[k] = v
             f.attrs["status"] = status
@@ -126,7 +167,7 @@ class RunWriter:
         if self._fields is None or step == self._last_field_step:
             return
         if step % interval == 0 or last:
-            self._fields.write_function(self.problem.u, time)
+            self._fields.write(time)
             self._last_field_step = step
 
     def finish(self, outcome, wall_time: float) -> None:

@@ -109,7 +109,7 @@ class ParticleProblem:
             metadata={"quadrature_degree": 2 * degree},
         )
         ds_curved = ds(FACET_TAGS["curved_surface"])
-        self.dx = dx
+        self.dx, self.ds = dx, ds
 
         F = ufl.Identity(3) + ufl.grad(self.u)
         self.F = F
@@ -133,6 +133,14 @@ class ParticleProblem:
         self.jacobian = fem.form(self.jacobian_ufl)
         self.walls.compile_forces(self.u)
         self._volume = fem.form(ufl.det(F) * dx)
+        # current area of the curved surface, and of its part touching no wall
+        N = ufl.FacetNormal(mesh)
+        da = ufl.det(F) * ufl.sqrt(ufl.inner(ufl.inv(F).T * N, ufl.inv(F).T * N))
+        free = 1.0
+        for i in self.walls.axes:
+            free = free * ufl.conditional(ufl.gt(self.walls.penetration(self.u, i), 0.0), 0.0, 1.0)
+        self._surface_area = fem.form(da * ds_curved)
+        self._free_area = fem.form(free * da * ds_curved)
         self.reference_volume = self.comm.allreduce(
             fem.assemble_scalar(fem.form(1.0 * dx)), op=MPI.SUM
         )
@@ -159,7 +167,8 @@ class ParticleProblem:
         G = fem.Function(Qt, name="plastic_metric")
         G.x.array.reshape(-1, 9)[:] = np.eye(3).ravel()
         ep = fem.Function(Qs, name="equivalent_plastic_strain")
-        self.history = {"plastic_metric": G, "equivalent_plastic_strain": ep}
+        yielding = fem.Function(Qs, name="yielding")  # 1 where the last step flowed plastically
+        self.history = {"plastic_metric": G, "equivalent_plastic_strain": ep, "yielding": yielding}
         points = compat.quadrature_points(Qt)
         F = ufl.Identity(3) + ufl.grad(self.u)
         self._history_next = {k: fem.Function(f.function_space) for k, f in self.history.items()}
@@ -168,9 +177,8 @@ class ParticleProblem:
             "equivalent_plastic_strain": fem.Expression(
                 ep + self.material.plastic_strain_increment(F, G), points
             ),
+            "yielding": fem.Expression(self.material.yielding(F, G), points),
         }
-        self.quadrature_space = Qs
-        self._yielded_expr = fem.Expression(self.material.yielding(F, G), points)
 
     def _symmetry_conditions(self):
         """u_i = 0 on the plane x_i = 0, for i = x, y, z (always: they remove rigid modes)."""
@@ -301,6 +309,27 @@ class ParticleProblem:
         vol = self.comm.allreduce(fem.assemble_scalar(self._volume), op=MPI.SUM)
         return vol / self.reference_volume
 
+    def free_surface_fraction(self) -> float:
+        """Current area of the curved surface touching no wall over its whole current area."""
+        free, total = (
+            self.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM)
+            for f in (self._free_area, self._surface_area)
+        )
+        return free / total
+
+    def field_expressions(self) -> dict[str, ufl.core.expr.Expr]:
+        """Scalar fields worth looking at (MPa, -): the writer projects them to DG0."""
+        tau, F = self.kirchhoff, self.F
+        J = ufl.det(F)
+        out = {
+            "pressure": -ufl.tr(tau) / (3.0 * J),
+            "von_mises": von_mises(tau, F),
+        }
+        if self.history:
+            out["equivalent_plastic_strain"] = self.history["equivalent_plastic_strain"]
+            out["yielding"] = self.history["yielding"]
+        return out
+
     def max_penetration(self) -> float:
         return self.walls.max_penetration(self.u, self._surface_dofs, self._dof_coords, self.comm)
 
@@ -316,4 +345,4 @@ class ParticleProblem:
         return out
 
 
-__all__ = ["OCTANT_TO_PARTICLE_FORCE", "ParticleProblem", "petsc_options", "von_mises"]
+__all__ = ["OCTANT_TO_PARTICLE_FORCE", "ParticleProblem", "petsc_options"]

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sphere_triax.plastic_zones import PlasticZones
 from sphere_triax.solver import ParticleProblem
 
 log = logging.getLogger("sphere_triax")
@@ -38,6 +39,9 @@ class StepRecord:
     volume_ratio: float
     max_penetration: float
     wall_time: float
+    free_surface_fraction: float
+    plastic_volume_fraction: float  # volume fraction that flowed in the last sub-step
+    coalesced: dict[str, bool]  # connected plastic zones, see plastic_zones.py
 
 
 @dataclass
@@ -47,7 +51,7 @@ class RunOutcome:
     records: list[StepRecord] = field(default_factory=list)
 
 
-def measure(problem: ParticleProblem, step: int, its: int, substeps: int, cutbacks: int, t0):
+def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
     return StepRecord(
         step=step,
         time=problem.time,
@@ -59,6 +63,9 @@ def measure(problem: ParticleProblem, step: int, its: int, substeps: int, cutbac
         volume_ratio=problem.volume_ratio(),
         max_penetration=problem.max_penetration(),
         wall_time=_time.perf_counter() - t0,
+        free_surface_fraction=problem.free_surface_fraction(),
+        plastic_volume_fraction=zones.plastic_volume_fraction() if zones else 0.0,
+        coalesced=zones.coalescence() if zones else {},
     )
 
 
@@ -73,7 +80,8 @@ def run_loading(
     t0 = _time.perf_counter()
     outcome = RunOutcome(completed=False, message="")
     problem.set_time(0.0)
-    outcome.records.append(measure(problem, 0, 0, 0, 0, t0))
+    zones = PlasticZones(problem) if problem.history else None
+    outcome.records.append(measure(problem, zones, 0, 0, 0, 0, t0))
     if on_record:
         on_record(outcome.records[-1], outcome)
 
@@ -135,7 +143,7 @@ def run_loading(
                 return outcome
             dt = 0.5 * dt_try
         previous_target = target
-        outcome.records.append(measure(problem, k, its_total, substeps, cutbacks, t0))
+        outcome.records.append(measure(problem, zones, k, its_total, substeps, cutbacks, t0))
         if on_record:
             on_record(outcome.records[-1], outcome)
     outcome.completed = True
