@@ -1,0 +1,84 @@
+"""Elastic verification: Hertz at the pole of one wall, symmetry of 1:1:1 loading."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.simulation import simulate
+
+E, NU, R0 = 1.0e4, 0.3, 0.5
+HERTZ_STRAINS = [0.0005, 0.001, 0.0015, 0.002, 0.003]
+
+
+def hertz_force(d):
+    """Rigid flat on an elastic sphere: F = 4/3 E/(1 - nu^2) sqrt(R0) d^(3/2)."""
+    return 4.0 / 3.0 * E / (1.0 - NU**2) * np.sqrt(R0) * d**1.5
+
+
+@pytest.fixture(scope="module")
+def hertz_run():
+    # Mesh from benchmarks/hertz_mesh_study.py (results in benchmarks/results/hertz.md): the
+    # contact radius a = sqrt(R0 d) is 11 to 27 pole elements wide; penalty penetration is
+    # below 0.1 % of d, so the ratio below is the finite-sphere effect plus mesh error.
+    scene = scene_from_dict(
+        {
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "output_strains": HERTZ_STRAINS},
+            "mesh": {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1},
+        }
+    )
+    outcome, _ = simulate(scene)
+    assert outcome.completed, outcome.message
+    d = np.array([r.displacement[2] for r in outcome.records[1:]])
+    force = np.array([r.force[2] for r in outcome.records[1:]])
+    pen = np.array([r.max_penetration for r in outcome.records[1:]])
+    return d, force, pen
+
+
+def test_hertz_within_three_percent(hertz_run):
+    d, force, _ = hertz_run
+    ratio = force / hertz_force(d)
+    assert np.all(np.abs(ratio - 1.0) <= 0.03), ratio
+
+
+def test_hertz_ratio_tends_to_one(hertz_run):
+    """The finite sphere is stiffer than the half-space by a term ~ a/R0 = sqrt(d/R0): the
+    centre, a distance R0 below the contact, is not a 'distant point'. A line through
+    ratio(sqrt(d/R0)) must extrapolate to 1 at d = 0 (within 1 %, the mesh error at the
+    smallest d), with a slope below the half-space bound 1.5 (4/3)(3 - 2 nu)/(2 pi (1 - nu))
+    = 1.09 (Boussinesq displacement at depth R0 added to d)."""
+    d, force, pen = hertz_run
+    ratio = force / hertz_force(d)
+    slope, intercept = np.polyfit(np.sqrt(d / R0), ratio, 1)
+    bound = 1.5 * (4.0 / 3.0) * (3 - 2 * NU) / (2 * np.pi * (1 - NU))
+    assert abs(intercept - 1.0) < 0.01, (intercept, slope)
+    assert 0.0 < slope < bound, (intercept, slope)
+    assert np.all(np.diff(ratio) > 0)
+    assert np.all(pen < 1e-3 * d)  # penalty error on d below 0.1 %
+
+
+def _triaxial(pole_size):
+    scene = scene_from_dict(
+        {
+            "loading": {"rates": [1.0, 1.0, 1.0], "output_strains": [0.005, 0.01, 0.02]},
+            "mesh": {"size": 0.1, "pole_size": pole_size, "pole_radius": 0.15},
+        }
+    )
+    outcome, _ = simulate(scene)
+    assert outcome.completed, outcome.message
+    return np.array([r.force for r in outcome.records[1:]])
+
+
+def test_triaxial_elastic_forces_equal_within_mesh_error():
+    """1:1:1 on an unstructured octant: the three poles see different meshes, so the wall
+    forces differ by discretisation error only. Its size is estimated by the change of
+    each force when the pole elements are halved (0.02 -> 0.01 mm); on the finer mesh the
+    walls must agree within that change (the finer mesh's own error is smaller) and
+    within 1 % (measured 0.16-0.63 %, see the issue note)."""
+    coarse, fine = _triaxial(0.02), _triaxial(0.01)
+    mean = fine.mean(axis=1)
+    spread = (fine.max(axis=1) - fine.min(axis=1)) / mean
+    change = np.abs(fine - coarse).max(axis=1) / mean
+    assert np.all(spread <= change), (spread, change)
+    assert np.all(spread < 0.01), spread

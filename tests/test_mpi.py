@@ -1,0 +1,66 @@
+"""Reproducibility: the same scene gives the same curve serially and under mpirun -n 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from conftest import VENV_BIN, mpirun
+
+pytestmark = pytest.mark.mpi
+
+SCENES = {
+    "elastic": """
+[loading]
+rates = [1.0, 1.0, 1.0]
+final_strain = 0.02
+steps = 2
+[mesh]
+size = 0.1
+pole_size = 0.04
+""",
+    "plastic": """
+[material]
+yield_stress = 100.0
+[loading]
+rates = [1.0, 0.5, 1.0]
+final_strain = 0.06
+steps = 3
+[mesh]
+size = 0.12
+[output]
+field_interval = 1
+""",
+}
+
+
+def _run(cmd, cwd):
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def _curves(path):
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="launches its own mpirun")
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_np1_equals_np2(tmp_path, name):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENES[name])
+    cli = [str(VENV_BIN / "sphere-triax")] if (VENV_BIN / "sphere-triax").exists() else [
+        sys.executable, "-m", "sphere_triax.cli"
+    ]  # fmt: skip
+    _run([*cli, "run", str(scene), "--out", "np1", "-q"], tmp_path)
+    _run([*mpirun(), "-n", "2", *cli, "run", str(scene), "--out", "np2", "-q"], tmp_path)
+    a, b = _curves(tmp_path / "np1" / "curves.csv"), _curves(tmp_path / "np2" / "curves.csv")
+    assert a.shape == b.shape and a.size > 1
+    for col in ("F_x", "F_y", "F_z", "volume_ratio", "plastic_volume_fraction"):
+        scale = max(np.abs(a[col]).max(), 1e-300)
+        # Newton is converged to rtol 1e-10: two decompositions differ by round-off only
+        assert np.abs(a[col] - b[col]).max() <= 1e-8 * scale, col
+    assert np.array_equal(a["newton_its"], b["newton_its"])

@@ -1,0 +1,88 @@
+"""A run's folder: curves with the promised columns, reloadable scene, metadata, fields;
+a stopped run keeps its converged steps and says why."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from sphere_triax import compat
+from sphere_triax.cli import main
+from sphere_triax.output import CSV_COLUMNS
+from sphere_triax.scene import load_scene
+
+SCENE = """
+[material]
+yield_stress = 100.0
+[loading]
+rates = [0.0, 0.0, 1.0]
+walls = ["z"]
+final_strain = 0.04
+steps = 2
+[mesh]
+size = 0.15
+[output]
+field_interval = 1
+"""
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run")
+    (root / "scene.toml").write_text(SCENE)
+    assert main(["run", str(root / "scene.toml"), "--out", str(root / "out"), "-q"]) == 0
+    return root
+
+
+def test_curves_csv_columns_and_rows(run_dir):
+    lines = (run_dir / "out" / "curves.csv").read_text().splitlines()
+    assert lines[0] == ",".join(CSV_COLUMNS)
+    assert lines[0].startswith("step,time,d_x,d_y,d_z,F_x,F_y,F_z,newton_its")
+    data = np.genfromtxt(run_dir / "out" / "curves.csv", delimiter=",", names=True)
+    assert data["step"].tolist() == [0, 1, 2]
+    assert np.allclose(data["d_z"], [0.0, 0.01, 0.02])
+    assert data["F_z"][2] > data["F_z"][1] > 0 and np.all(data["F_x"] == 0)
+
+
+def test_h5_has_the_same_arrays_and_metadata(run_dir):
+    out = run_dir / "out"
+    csv = np.genfromtxt(out / "curves.csv", delimiter=",", names=True)
+    with h5py.File(out / "curves.h5") as f:
+        for name in CSV_COLUMNS:
+            assert np.array_equal(f[name][:], csv[name]), name
+        attrs = dict(f.attrs)
+    assert attrs["status"] == "completed"
+    assert attrs["dolfinx_version"] == compat.DOLFINX_VERSION
+    assert attrs["num_cells"] > 0 and attrs["num_dofs"] > 0 and attrs["wall_time"] > 0
+    assert len(attrs["git_sha"]) > 0
+    assert "yield_stress = 100.0" in attrs["scene"]
+
+
+def test_resolved_scene_reloads_equal(run_dir):
+    assert load_scene(run_dir / "out" / "scene.toml") == load_scene(run_dir / "scene.toml")
+
+
+def test_fields_and_status(run_dir):
+    out = run_dir / "out"
+    assert (out / "fields" / "fields.xdmf").is_file()
+    assert not (out / "fields.partial").exists()
+    xdmf = (out / "fields" / "fields.xdmf").read_text()
+    for name in ("displacement", "pressure", "von_mises", "equivalent_plastic_strain"):
+        assert f'Name="{name}"' in xdmf, name
+    assert json.loads((out / "run.json").read_text())["status"] == "completed"
+
+
+def test_stopped_run_keeps_converged_steps(tmp_path):
+    """One Newton iteration and no cutbacks cannot reach strain 0.02: the run must stop at
+    once with status 'stopped', the undeformed row kept and the reason named."""
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE + "\n[solver]\nmax_newton_iterations = 1\nmax_cutbacks = 0\n")
+    assert main(["run", str(scene), "--out", str(tmp_path / "out"), "-q"]) == 1
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert summary["status"] == "stopped"
+    assert "Newton did not converge" in summary["message"]
+    data = np.genfromtxt(tmp_path / "out" / "curves.csv", delimiter=",", names=True)
+    assert np.atleast_1d(data["step"]).tolist() == [0]
