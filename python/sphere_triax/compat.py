@@ -49,3 +49,11 @@ def create_vector(space, form):
 
 def create_matrix(form):
     return dolfinx.fem.petsc.create_matrix(form)
+
+
+def eval_expression(expr, mesh, cells) -> np.ndarray:
+    """Values of a compiled Expression as (cells, points, *value_shape) in every version
+    (0.11 returns that shape, 0.9 a flat (cells, points * size) array)."""
+    values = np.asarray(expr.eval(mesh, cells))
+    shape = tuple(expr.ufl_expression.ufl_shape)
+    return values.reshape(len(cells), -1, *shape)

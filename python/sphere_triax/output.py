@@ -23,6 +23,7 @@ from dolfinx import io as dio
 from mpi4py import MPI
 
 from sphere_triax import __version__, compat
+from sphere_triax.analysis.stages import stages_report
 from sphere_triax.scene import Scene, scene_to_toml
 
 #: The foundation columns, then the particle state (V/V0, free surface, plastic volume).
@@ -128,7 +129,7 @@ class RunWriter:
         }
         if self.rank0:
             self.dir.mkdir(parents=True, exist_ok=True)
-            for stale in ("run.json", "curves.csv", "curves.h5"):
+            for stale in ("run.json", "stages.json", "curves.csv", "curves.h5"):
                 (self.dir / stale).unlink(missing_ok=True)
             shutil.rmtree(self.dir / "fields", ignore_errors=True)
             shutil.rmtree(self.dir / "fields.partial", ignore_errors=True)
@@ -186,4 +187,13 @@ class RunWriter:
                 **{k: v for k, v in self.meta.items() if k != "scene"},
             }
             _atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")
+            stages = stages_report(
+                records_to_columns(outcome.records),
+                self.scene.particle.radius,
+                self.scene.loading.rates,
+                self.scene.loading.walls,
+                self.scene.material.yield_stress,
+                self.problem.material_bulk_modulus,
+            )
+            _atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
         self.comm.barrier()

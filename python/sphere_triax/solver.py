@@ -309,6 +309,10 @@ class ParticleProblem:
         vol = self.comm.allreduce(fem.assemble_scalar(self._volume), op=MPI.SUM)
         return vol / self.reference_volume
 
+    @property
+    def material_bulk_modulus(self) -> float:
+        return NeoHookean(self.scene.material.young, self.scene.material.poisson).bulk_modulus
+
     def free_surface_fraction(self) -> float:
         """Current area of the curved surface touching no wall over its whole current area."""
         free, total = (

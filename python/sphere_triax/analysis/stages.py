@@ -1,0 +1,135 @@
+"""The four deformation stages of the paper (Sec. 4, Fig. 2b), detected on a run's curves.
+
+Stage 1, elastic (Hertz), ends at **first yield**: the first reported step in which any
+volume flowed plastically (``plastic_volume_fraction > 0``).
+
+Stage 2, local plastic flow under each contact, ends at **coalescence**: the first step at
+which one connected plastic zone joins two contact patches, or reaches from a contact the
+symmetry plane where it meets the zone of the opposite contact (the solver's
+``coalesced_*`` flags, see ``sphere_triax.plastic_zones``). Johnson's cavity model predicts
+it at c = r (uniaxial) and c = r / sqrt(2) (proportional triaxial), F = 2 pi sy c^2 / 3.
+
+Stage 3, reduced stiffness, ends at the **onset of elastic volume reduction** (stage 4): the
+first step after coalescence at which the tangent stiffness dF/d(strain) exceeds
+``STAGE4_STIFFENING`` times the lowest stiffness seen since coalescence (the stage-3 slope)
+and keeps exceeding it to the end of the run. The elastic asymptote of the paper,
+F = 4 r^2 kappa (1 - 8 r^3 / V0), is what the force approaches there.
+
+Pure numpy: works on any code's curves. Units: mm, N, MPa.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sphere_triax.analysis.truncated_sphere import coalescence_force, elastic_asymptote_force
+
+#: Stiffening (ratio of slopes) that marks the onset of stage 4.
+STAGE4_STIFFENING = 2.0
+
+
+def _event(mask: np.ndarray, strain: np.ndarray, force: np.ndarray) -> dict | None:
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return None
+    k = int(idx[0])
+    return {
+        "step": k,
+        "strain": float(strain[k]),
+        "strain_before": float(strain[k - 1]) if k > 0 else 0.0,
+        "force": float(force[k]),
+    }
+
+
+def detect_stages(
+    strain: np.ndarray,
+    force: np.ndarray,
+    plastic_volume_fraction: np.ndarray,
+    coalesced: np.ndarray,
+) -> dict:
+    """Events on one curve: ``strain`` of the fastest wall, ``force`` on it (N), per step."""
+    strain, force = np.asarray(strain, float), np.asarray(force, float)
+    yielded = np.asarray(plastic_volume_fraction) > 0
+    coalesced = np.asarray(coalesced, bool)
+    out = {
+        "first_yield": _event(yielded, strain, force),
+        "coalescence": _event(coalesced, strain, force),
+        "elastic_volume_reduction": None,
+        "definitions": {
+            "first_yield": "first step with plastic_volume_fraction > 0",
+            "coalescence": "first step with one connected yielding zone joining two contact "
+            "patches, or a patch and its own symmetry plane",
+            "elastic_volume_reduction": f"first step after coalescence from which dF/dstrain "
+            f"stays above {STAGE4_STIFFENING} x the lowest slope since coalescence",
+        },
+    }
+    c = out["coalescence"]
+    if c is not None and len(strain) - c["step"] >= 3:
+        k0 = c["step"]
+        slope = np.diff(force[k0:]) / np.diff(strain[k0:])  # slope[j] on [k0+j, k0+j+1]
+        running_min = np.minimum.accumulate(slope)
+        stiff = slope > STAGE4_STIFFENING * running_min
+        # onset: the first interval from which the stiffening persists to the end
+        persistent = np.flip(np.logical_and.accumulate(np.flip(stiff)))
+        idx = np.flatnonzero(persistent)
+        if idx.size and running_min[idx[0]] > 0:
+            k = k0 + int(idx[0])
+            out["elastic_volume_reduction"] = {
+                "step": k,
+                "strain": float(strain[k]),
+                "force": float(force[k]),
+                "stage3_slope": float(running_min[idx[0]]),
+                "stage4_slope": float(slope[idx[0]]),
+            }
+    return out
+
+
+def paper_estimates(radius: float, yield_stress: float, kappa: float, strain: float, kind: str):
+    """The paper's estimates at ``strain`` (d/R0) for a 'uniaxial' or 'triaxial' loading."""
+    r = radius * (1.0 - strain)
+    est = {
+        "r": r,
+        "cavity_model_coalescence_force": float(coalescence_force(r, yield_stress, kind)),
+    }
+    if kind == "triaxial":
+        est["elastic_asymptote_force"] = float(elastic_asymptote_force(r, kappa, radius))
+    return est
+
+
+def loading_kind(rates, walls) -> str:
+    """'uniaxial' (one moving wall, no other wall), 'triaxial' (three equal rates) or
+    'general' (the cavity model then uses the neighbouring-contact case c = r / sqrt 2)."""
+    moving = [i for i, v in enumerate(rates) if v > 0]
+    if len(moving) == 1 and len(walls) == 1:
+        return "uniaxial"
+    if len(moving) == 3 and max(rates) == min(rates):
+        return "triaxial"
+    return "general"
+
+
+def stages_report(curves: dict, radius, rates, walls, yield_stress, kappa) -> dict:
+    """stages.json content from a curves table (columns as in curves.h5)."""
+    fastest = int(np.argmax(rates))
+    axis = "xyz"[fastest]
+    strain = np.asarray(curves[f"d_{axis}"]) / radius
+    force = np.asarray(curves[f"F_{axis}"])
+    flags = [np.asarray(v, bool) for k, v in curves.items() if k.startswith("coalesced_")]
+    coalesced = np.any(flags, axis=0) if flags else np.zeros(strain.size, bool)
+    report = detect_stages(strain, force, curves["plastic_volume_fraction"], coalesced)
+    kind = loading_kind(rates, walls)
+    report["loading"] = kind
+    report["wall"] = axis
+    cavity_kind = "uniaxial" if kind == "uniaxial" else "triaxial"
+    if yield_stress is not None:
+        paper_strain = 0.10 if kind == "uniaxial" else 0.05
+        report["paper"] = {
+            "coalescence_strain_from_fig2": paper_strain,
+            "at_paper_strain": paper_estimates(
+                radius, yield_stress, kappa, paper_strain, cavity_kind
+            ),
+        }
+        if report["coalescence"] is not None:
+            report["paper"]["at_detected_coalescence"] = paper_estimates(
+                radius, yield_stress, kappa, report["coalescence"]["strain"], cavity_kind
+            )
+    return report
