@@ -29,6 +29,6 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip
 "$venv/bin/python" -m pip install -q --disable-pip-version-check \
-    dolfinx-solver-real gmsh h5py numpy scipy matplotlib
+    dolfinx-solver-real==0.11.0.post0 gmsh==4.15.2 h5py numpy scipy matplotlib
 "$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test]"
 "$venv/bin/python" -c 'import dolfinx_solver, dolfinx, gmsh, h5py; print("setup: DOLFINx", dolfinx.__version__, "ready in", __import__("sys").prefix)'

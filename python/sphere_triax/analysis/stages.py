@@ -24,8 +24,11 @@ import numpy as np
 
 from sphere_triax.analysis.truncated_sphere import coalescence_force, elastic_asymptote_force
 
-#: Stiffening (ratio of slopes) that marks the onset of stage 4.
-STAGE4_STIFFENING = 2.0
+#: Stiffening (ratio of slopes) that marks the onset of stage 4. The stage-3 slope of a
+#: coarse mesh scatters by a factor ~2 from step to step (contact nodes snapping on), so a
+#: factor 2 fires early; at 5 the onset of a 1:1:1 run falls just before the strain at which
+#: the particle would fill the cube of half-width r (8 r^3 = V0, strain 0.194).
+STAGE4_STIFFENING = 5.0
 
 
 def _event(mask: np.ndarray, strain: np.ndarray, force: np.ndarray) -> dict | None:
@@ -91,8 +94,6 @@ def paper_estimates(radius: float, yield_stress: float, kappa: float, strain: fl
         "r": r,
         "cavity_model_coalescence_force": float(coalescence_force(r, yield_stress, kind)),
     }
-    if kind == "triaxial":
-        est["elastic_asymptote_force"] = float(elastic_asymptote_force(r, kappa, radius))
     return est
 
 
@@ -128,6 +129,18 @@ def stages_report(curves: dict, radius, rates, walls, yield_stress, kappa) -> di
                 radius, yield_stress, kappa, paper_strain, cavity_kind
             ),
         }
+        if kind == "triaxial":
+            # the displaced material fills the cube of half-width r when 8 r^3 = V0; beyond,
+            # the force approaches the elastic asymptote
+            void_filled = 1.0 - (np.pi / 6.0) ** (1.0 / 3.0)
+            report["paper"]["void_filled_strain"] = void_filled
+            if strain[-1] > void_filled:
+                r_end = radius * (1.0 - strain[-1])
+                report["paper"]["elastic_asymptote_at_final_strain"] = {
+                    "strain": float(strain[-1]),
+                    "force": float(elastic_asymptote_force(r_end, kappa, radius)),
+                    "measured_force": float(force[-1]),
+                }
         if report["coalescence"] is not None:
             report["paper"]["at_detected_coalescence"] = paper_estimates(
                 radius, yield_stress, kappa, report["coalescence"]["strain"], cavity_kind
