@@ -21,7 +21,7 @@ def hertz_force(d):
 def hertz_run():
     # Mesh from benchmarks/hertz_mesh_study.py (results in benchmarks/results/hertz.md): the
     # contact radius a = sqrt(R0 d) is 11 to 27 pole elements wide; penalty penetration is
-    # below 0.13 % of d (0.2 % on F), so the ratio below is the finite-sphere effect plus mesh error.
+    # below 0.13 % of d (0.2 % on F): the ratio is the finite-sphere effect plus mesh error.
     scene = scene_from_dict(
         {
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "output_strains": HERTZ_STRAINS},

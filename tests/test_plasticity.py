@@ -1,0 +1,109 @@
+"""The elastoplastic particle: consistent tangent, isochoric flow, volume and equilibrium."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from sphere_triax.mesh import FACET_TAGS, build_octant
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.solver import ParticleProblem
+from sphere_triax.stepping import run_loading
+
+
+def _problem(**loading):
+    scene = scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.3},
+            "loading": loading,
+            "mesh": {"size": 0.15},
+        }
+    )
+    return ParticleProblem(scene, build_octant(scene))
+
+
+def test_newton_converges_quadratically_in_a_plastic_step():
+    """With the return map inside the UFL residual, ufl.derivative is the consistent
+    tangent: once the contact set has settled, r_{k+1} <= C r_k^2. A tangent that misses
+    the plastic correction converges linearly, r_{k+1} / r_k^2 then grows like 1 / r_k
+    (> 1e4 here). Seen: C = 0.5 ... 2.3 N^-1 over the plastic steps of this mesh."""
+    p = _problem(rates=[0.0, 0.0, 1.0], walls=["z"])
+    for strain in (0.01, 0.02, 0.03):
+        p.set_time(strain * 0.5)
+        assert p.solve().converged
+        p.commit()
+    assert p.history["yielding"].x.array.max() == 1.0  # the next step starts plastic
+    p.set_time(0.04 * 0.5)
+    result = p.solve()
+    assert result.converged
+    r = np.array(result.residual_norms)
+    tail = r[-3:]
+    assert np.all(tail[1:] / tail[:-1] ** 2 < 10.0), r
+    assert tail[-1] / tail[-2] < 1e-3, r
+
+
+@pytest.fixture(scope="module")
+def triaxial_plastic():
+    p = _problem(rates=[1.0, 1.0, 1.0], output_strains=[0.02, 0.04, 0.06, 0.08])
+    outcome = run_loading(p)
+    assert outcome.completed, outcome.message
+    return p, outcome
+
+
+def test_plastic_flow_keeps_det_be_one(triaxial_plastic):
+    """b_e_bar = J^(-2/3) F G F^T, so det b_e_bar = det G: must stay 1 at every point."""
+    p, _ = triaxial_plastic
+    G = p.history["plastic_metric"].x.array.reshape(-1, 3, 3)
+    assert p.comm.allreduce(float(p.history["equivalent_plastic_strain"].x.array.max()),
+                            op=MPI.MAX) > 0.01  # fmt: skip
+    assert np.abs(np.linalg.det(G) - 1.0).max() < 1e-12
+
+
+def test_volume_change_is_what_the_pressure_predicts(triaxial_plastic):
+    """Plastic flow is isochoric, so the whole volume change is elastic: from the pressure
+    field p = -tr(tau)/(3J) the volumetric law p = -kappa/2 (J^2 - 1)/J gives pointwise
+    J(p) = -p/kappa + sqrt(1 + (p/kappa)^2), and int (J(p) - 1) dV must equal the volume
+    change of the deformed mesh int (det F - 1) dV. Both use the same quadrature, so the
+    only difference is round-off in p: tolerance 1e-8 of the volume change."""
+    p, _ = triaxial_plastic
+    kappa = p.material_bulk_modulus
+    J = ufl.det(p.F)
+    pressure = -ufl.tr(p.kirchhoff) / (3.0 * J)
+    J_of_p = -pressure / kappa + ufl.sqrt(1.0 + (pressure / kappa) ** 2)
+
+    def total(expr):
+        return p.comm.allreduce(fem.assemble_scalar(fem.form(expr * p.dx)), op=MPI.SUM)
+
+    dV_mesh, dV_pressure = total(J - 1.0), total(J_of_p - 1.0)
+    assert dV_mesh < 0
+    assert abs(dV_pressure - dV_mesh) <= 1e-8 * abs(dV_mesh)
+
+
+def test_mean_stress_equals_wall_virial(triaxial_plastic):
+    """Equilibrium tested with v = x (it satisfies the symmetry conditions and lies in the
+    P2 space on the P2 geometry) gives, exactly at the discrete level,
+    int tr(tau) dV = -sum_i int k g_i x_i dA: the particle's mean stress equals the virial of
+    the contact tractions (paper Eq. 4). Tolerance: Newton's (1e-9 relative). With the
+    contact points at x_i = w_i + g_i, the virial of the reported forces, sum of F_i w_i over
+    the six contacts, is short by int k g^2 dA ~ (g / w) F w: 1e-3 covers g / w = 1e-4."""
+    p, outcome = triaxial_plastic
+    comm = p.comm
+    x = ufl.SpatialCoordinate(p.octant.mesh) + p.u
+    ds = p.ds(FACET_TAGS["curved_surface"])
+
+    def total(form):
+        return comm.allreduce(fem.assemble_scalar(fem.form(form)), op=MPI.SUM)
+
+    trace = total(ufl.tr(p.kirchhoff) * p.dx)
+    contact_virial = sum(
+        total(p.walls.penalty * p.walls.penetration(p.u, i) * x[i] * ds) for i in p.walls.axes
+    )
+    assert trace < 0
+    assert abs(trace + contact_virial) <= 1e-9 * abs(trace)
+    rec = outcome.records[-1]
+    walls = p.scene.particle.radius - rec.displacement
+    force_virial = 2.0 * np.sum(rec.force * walls)  # full particle: two contacts per axis
+    assert abs(8.0 * trace + force_virial) <= 1e-3 * force_virial
