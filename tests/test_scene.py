@@ -38,7 +38,23 @@ def test_issue_example_is_a_complete_scene(tmp_path):
     scene = load_scene(path)
     assert scene.loading.walls == ("x", "y", "z")
     assert not scene.plastic
-    assert scene.final_time() == pytest.approx(0.2 * 0.5 / 1.0)
+    assert scene.report_times()[-1][0] == pytest.approx(0.2 * 0.5 / 1.0)
+    assert scene.wall_displacements(0.05) == pytest.approx((0.05, 0.05, 0.05))
+
+
+def test_load_path_reverses_the_walls():
+    """path 0.1 -> 0.05 -> 0.15, increment 0.15 / 3 = 0.05: reported strains 0.05, 0.1, 0.05,
+    0.1, 0.15 at path lengths 0.05 ... 0.25; the walls move by v_i / v_max R0 strain."""
+    scene = scene_from_dict(
+        {"loading": {"rates": [1.0, 0.5, 0.0], "walls": ["x", "y"], "path": [0.1, 0.05, 0.15],
+                     "steps": 3}}
+    )  # fmt: skip
+    pts = scene.loading.report_points()
+    assert [round(e, 12) for _, e, _ in pts] == [0.05, 0.1, 0.05, 0.1, 0.15]
+    assert [round(s, 12) for s, _, _ in pts] == [0.05, 0.1, 0.15, 0.2, 0.25]
+    assert [seg for _, _, seg in pts] == [0, 0, 1, 2, 2]
+    t = 0.15 * scene.time_scale()  # back at strain 0.05
+    assert scene.wall_displacements(t) == pytest.approx((0.025, 0.0125, 0.0))
 
 
 def test_resolved_scene_round_trips(tmp_path):
@@ -71,6 +87,7 @@ BAD_SCENES = [
     ("[loading]\nfinal_strain = 1.5", "loading.final_strain", "(0, 1)"),
     ("[loading]\nsteps = 2.5", "loading.steps", "integer"),
     ("[loading]\noutput_strains = [0.2, 0.1]", "loading.output_strains", "increasing"),
+    ("[loading]\npath = [0.1, 0.1]", "loading.path", "differ"),
     ("[mesh]\nsize = 0.0", "mesh.size", "(0, particle.radius)"),
     ("[mesh]\ndegree = 5", "mesh.degree", "1, 2 or 3"),
     ("[mesh]\npole_size = 0.1\nsize = 0.05", "mesh.pole_size", "mesh.size"),

@@ -47,6 +47,9 @@ class Loading:
     ``rates[i]`` is the inward speed of the wall normal to axis i; 0 is a fixed wall that
     the particle may still bulge against. ``final_strain`` is d/R0 of the fastest wall.
     The run reports at ``steps`` equal strain increments, or at ``output_strains`` if given.
+    A ``path`` of strains (e.g. ``[0.1, 0.05, 0.15]``: load, unload, reload) replaces
+    ``final_strain``; the walls then reverse at each waypoint and the reported increment is
+    max(path) / steps.
     """
 
     rates: tuple[float, float, float] = (1.0, 1.0, 1.0)  # mm/s
@@ -54,16 +57,42 @@ class Loading:
     final_strain: float = 0.2
     steps: int = 20
     output_strains: tuple[float, ...] = ()
+    path: tuple[float, ...] = ()
 
     @property
     def fastest_rate(self) -> float:
         return max(self.rates)
 
-    def strains(self) -> tuple[float, ...]:
-        """Strains of the fastest wall at which results are reported (increasing, > 0)."""
+    def waypoints(self) -> tuple[float, ...]:
+        return self.path if self.path else (self.final_strain,)
+
+    def report_points(self) -> list[tuple[float, float, int]]:
+        """(path length, strain, segment) of every reported state after the start.
+
+        The path length (sum of |strain increments|) is the loading's clock: wall i is at
+        d_i = (v_i / v_max) R0 strain, and time = path length R0 / v_max."""
         if self.output_strains:
-            return self.output_strains
-        return tuple(self.final_strain * (k + 1) / self.steps for k in range(self.steps))
+            return [(e, e, 0) for e in self.output_strains]
+        h = max(self.waypoints()) / self.steps
+        out, s, e0 = [], 0.0, 0.0
+        for seg, e1 in enumerate(self.waypoints()):
+            n = max(1, round(abs(e1 - e0) / h))
+            out += [
+                (s + abs(e1 - e0) * k / n, e0 + (e1 - e0) * k / n, seg) for k in range(1, n + 1)
+            ]
+            s += abs(e1 - e0)
+            e0 = e1
+        return out
+
+    def strain_at(self, path_length: float) -> float:
+        """Strain of the fastest wall after ``path_length`` of travel (piecewise linear)."""
+        e0, s0 = 0.0, 0.0
+        for e1 in self.waypoints() if not self.output_strains else (self.output_strains[-1],):
+            s1 = s0 + abs(e1 - e0)
+            if path_length <= s1 or s1 == s0:
+                return e0 + (e1 - e0) * (path_length - s0) / max(s1 - s0, 1e-300)
+            e0, s0 = e1, s1
+        return e0 + (path_length - s0)  # beyond the last waypoint: keep loading
 
 
 @dataclass(frozen=True)
@@ -102,6 +131,10 @@ class Solver:
     atol: float = 1e-9  # N, nodal residual of the octant
     line_search: str = "bt"
     max_cutbacks: int = 8  # halvings of a load step before the run stops
+    # Largest strain increment of one sub-step (accuracy of the plastic time integration:
+    # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
+    # 0.005 differ by ~1 %, benchmarks/results/plastic_convergence.md).
+    max_strain_increment: float = 0.01
     petsc_options: dict[str, str] = field(default_factory=dict)
 
 
@@ -130,11 +163,21 @@ class Scene:
         """Indices (0, 1, 2) of the declared walls, in x, y, z order."""
         return tuple(i for i, a in enumerate(AXES) if a in self.loading.walls)
 
-    def final_time(self) -> float:
-        return self.loading.final_strain * self.particle.radius / self.loading.fastest_rate
+    def time_scale(self) -> float:
+        """Seconds per unit of strain path of the fastest wall: R0 / v_max."""
+        return self.particle.radius / self.loading.fastest_rate
 
-    def time_of_strain(self, strain: float) -> float:
-        return strain * self.particle.radius / self.loading.fastest_rate
+    def report_times(self) -> list[tuple[float, float, int]]:
+        """(time, strain, segment) of every reported state after the start."""
+        return [(s * self.time_scale(), e, seg) for s, e, seg in self.loading.report_points()]
+
+    def wall_displacements(self, time: float) -> tuple[float, float, float]:
+        """Inward displacement d_i (mm) of each wall at ``time`` (s); 0 for absent walls."""
+        strain = self.loading.strain_at(time / self.time_scale())
+        scale = self.particle.radius * strain / self.loading.fastest_rate
+        return tuple(
+            self.loading.rates[i] * scale if i in self.wall_axes() else 0.0 for i in range(3)
+        )
 
 
 _SECTIONS = {
@@ -252,6 +295,13 @@ def _validate(scene: Scene) -> None:
         _fail("loading.final_strain", f"must be in (0, 1), got {ld.final_strain}")
     if ld.steps < 1:
         _fail("loading.steps", f"must be >= 1, got {ld.steps}")
+    if ld.path:
+        if ld.output_strains:
+            _fail("loading.path", "cannot be combined with loading.output_strains")
+        if any(not 0 <= e < 1 for e in ld.path) or ld.path[-1] <= 0:
+            _fail("loading.path", f"strains must be in [0, 1) and end > 0, got {list(ld.path)}")
+        if any(a == b for a, b in zip((0.0, *ld.path), ld.path, strict=False)):
+            _fail("loading.path", f"consecutive waypoints must differ, got {list(ld.path)}")
     if ld.output_strains:
         st = ld.output_strains
         if any(b <= a for a, b in zip(st, st[1:], strict=False)) or st[0] <= 0:
@@ -278,6 +328,8 @@ def _validate(scene: Scene) -> None:
         _fail("solver.rtol" if s.rtol <= 0 else "solver.atol", "must be > 0")
     if s.line_search not in ("bt", "basic", "l2", "cp"):
         _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
+    if not 0 < s.max_strain_increment <= 1:
+        _fail("solver.max_strain_increment", f"must be in (0, 1], got {s.max_strain_increment}")
     if s.max_cutbacks < 0:
         _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
     if o.field_interval < 0:

@@ -249,15 +249,12 @@ class ParticleProblem:
 
     # -- stepping -----------------------------------------------------------------------
     def set_time(self, t: float) -> None:
-        """Place the walls at d_i = v_i t."""
+        """Place the walls where the scene's load path has them at time t."""
         self.time = t
         self.walls.set_displacements(self.wall_displacements(t))
 
     def wall_displacements(self, t: float) -> np.ndarray:
-        d = np.zeros(3)
-        for i in self.walls.axes:
-            d[i] = self.scene.loading.rates[i] * t
-        return d
+        return np.array(self.scene.wall_displacements(t))
 
     def solve(self) -> StepResult:
         """Newton from the current displacement; on failure ``u`` holds the failed iterate

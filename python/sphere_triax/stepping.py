@@ -75,8 +75,10 @@ def run_loading(
 ) -> RunOutcome:
     """Drive the walls through the scene's reported strains; returns every converged record."""
     scene = problem.scene
-    strains = scene.loading.strains()
-    targets = [scene.time_of_strain(e) for e in strains]
+    report = scene.report_times()
+    targets = [t for t, _, _ in report]
+    strains = [e for _, e, _ in report]
+    segments = [seg for _, _, seg in report]
     t0 = _time.perf_counter()
     outcome = RunOutcome(completed=False, message="")
     problem.set_time(0.0)
@@ -87,11 +89,14 @@ def run_loading(
 
     t = 0.0
     previous_target = 0.0
-    dt = targets[0]
+    dt_max = scene.solver.max_strain_increment * scene.time_scale()
+    dt = min(targets[0], dt_max)
     max_cutbacks = scene.solver.max_cutbacks
     previous = None  # the converged state before the current one, for the predictor
     for k, (target, strain) in enumerate(zip(targets, strains, strict=True), start=1):
-        interval = target - previous_target
+        if k > 1 and segments[k - 1] != segments[k - 2]:
+            previous = None  # the walls reverse: do not extrapolate across the turn
+        interval = min(target - previous_target, dt_max)
         dt = min(dt, interval)
         its_total = substeps = cutbacks = in_row = 0
         while target - t > 1e-12 * targets[-1]:
@@ -103,7 +108,7 @@ def run_loading(
             problem.predict(state, previous, t + dt_try)
             problem.set_time(t + dt_try)
             result = problem.solve()
-            strain_try = (t + dt_try) * scene.loading.fastest_rate / scene.particle.radius
+            strain_try = scene.loading.strain_at((t + dt_try) / scene.time_scale())
             if result.converged:
                 problem.commit()
                 previous = state
@@ -135,7 +140,7 @@ def run_loading(
                 cutbacks,
             )
             if in_row > max_cutbacks:
-                strain_now = t * scene.loading.fastest_rate / scene.particle.radius
+                strain_now = scene.loading.strain_at(t / scene.time_scale())
                 outcome.message = (
                     f"stopped at strain {strain_now:.6g} (target {strain:.6g}): Newton did not "
                     f"converge (PETSc reason {result.reason}) after {max_cutbacks} cutbacks"

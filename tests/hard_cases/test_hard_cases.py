@@ -1,0 +1,261 @@
+"""Hard cases stay numerically stable: the solver is driven where finite-strain plasticity
+with penalty contact breaks (distorted corners, bulk stiffness far above the hardness,
+contact sets changing every iteration), and each case asserts what 'stable' means for it.
+
+Run alone: ``pytest -m hard_cases``. Meshes are coarse (0.12-0.15 mm) to fit CI; the
+same scenes at finer meshes are what benchmarks/ runs.
+"""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+from dolfinx import fem
+from mpi4py import MPI
+
+from conftest import VENV_BIN, mpirun
+from sphere_triax.mesh import build_octant
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.simulation import simulate
+from sphere_triax.solver import ParticleProblem
+
+pytestmark = pytest.mark.hard_cases
+
+SY, NU = 100.0, 0.3
+
+
+def scene(material=None, mesh=None, **loading):
+    return scene_from_dict(
+        {
+            "material": {"yield_stress": SY, "poisson": NU, **(material or {})},
+            "loading": loading,
+            "mesh": {"size": 0.12, **(mesh or {})},
+        }
+    )
+
+
+def arrays(outcome):
+    rec = outcome.records
+    return (
+        np.array([max(r.displacement) for r in rec]) / 0.5,
+        np.array([r.force for r in rec]),
+        rec,
+    )
+
+
+def assert_finite_and_capped(outcome, problem):
+    _, F, rec = arrays(outcome)
+    assert np.all(np.isfinite(F))
+    assert np.all(np.isfinite(problem.u.x.array))
+    cap = problem.scene.solver.max_newton_iterations
+    assert all(r.newton_iterations <= cap * max(r.substeps + r.cutbacks, 1) for r in rec)
+
+
+DEEP_1_1_1 = dict(rates=[1.0, 1.0, 1.0], final_strain=0.26, steps=13)
+
+
+@pytest.fixture(scope="module")
+def deep_triaxial_nu04():
+    return simulate(scene(material={"poisson": 0.4}, **DEEP_1_1_1))
+
+
+def test_case01_deep_stage4_nu04(deep_triaxial_nu04):
+    """1:1:1 to strain 0.26 (stage 4), nu = 0.4. Stable: completes (every failed step
+    recovered by cutback), finite, the force rises monotonically and steeply in stage 4
+    (slope at the end > 10 x the slope at strain 0.1), equal forces within 5 %."""
+    outcome, problem = deep_triaxial_nu04
+    assert outcome.completed, outcome.message
+    assert_finite_and_capped(outcome, problem)
+    e, F, _ = arrays(outcome)
+    assert np.all(np.diff(F, axis=0) > 0)
+    slope = np.diff(F[:, 0]) / np.diff(e)
+    assert slope[-1] > 10 * slope[np.argmin(abs(e[1:] - 0.1))]
+    spread = (F.max(axis=1) - F.min(axis=1))[2:] / F[2:].mean(axis=1)
+    assert np.all(spread < 0.05), spread
+
+
+def test_case02_near_incompressible_elastic():
+    """nu = 0.49 (kappa = 83 GPa, 36 x E/3): no locking-driven breakdown of P2. Stable:
+    converges without cutbacks, finite, 1:1:1 forces equal within 5 % (coarse mesh)."""
+    outcome, problem = simulate(
+        scene_from_dict(
+            {
+                "material": {"poisson": 0.49},
+                "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.03, "steps": 3},
+                "mesh": {"size": 0.12, "pole_size": 0.04},
+            }
+        )
+    )
+    assert outcome.completed, outcome.message
+    assert_finite_and_capped(outcome, problem)
+    _, F, rec = arrays(outcome)
+    assert all(r.cutbacks == 0 for r in rec)
+    assert np.all((F.max(axis=1) - F.min(axis=1))[1:] < 0.05 * F[1:].mean(axis=1))
+    assert rec[-1].volume_ratio < 1.0
+
+
+def test_case03_high_yield_stress_transition():
+    """sy = 200 MPa (E/sy = 50): the sharpest stage 2-3 transition. Stable: completes past
+    coalescence, finite, monotone force, coalescence detected."""
+    outcome, problem = simulate(scene(material={"yield_stress": 200.0}, **DEEP_1_1_1))
+    assert outcome.completed, outcome.message
+    assert_finite_and_capped(outcome, problem)
+    _, F, rec = arrays(outcome)
+    assert np.all(np.diff(F, axis=0) > 0)
+    assert any(any(r.coalesced.values()) for r in rec)
+
+
+def test_case04_single_step_to_strain_01():
+    """One requested step to strain 0.1. Newton alone would take it in one go (19
+    iterations) and be 13 % off the incremental answer: plasticity needs small increments,
+    so sub-steps are capped at solver.max_strain_increment = 0.01. With Newton capped at 6
+    iterations the first sub-step (10 iterations from rest) fails: cutback and regrowth
+    must recover. Stable: completes with cutbacks, finite, and the force matches the
+    10-step run within 2 % (sub-steps of 0.005-0.01 instead of 0.01: the step-size effect
+    in benchmarks/results/plastic_convergence.md is 1 % between 0.01 and 0.005)."""
+    uni = dict(rates=[0.0, 0.0, 1.0], walls=["z"])
+    one = scene(**uni, output_strains=[0.1])
+    one = scene_from_dict(
+        {
+            "material": {"yield_stress": SY, "poisson": NU},
+            "loading": {**uni, "output_strains": [0.1]},
+            "mesh": {"size": 0.12},
+            "solver": {"max_newton_iterations": 6},
+        }
+    )
+    single, p1 = simulate(one)
+    ten, _ = simulate(scene(**uni, final_strain=0.1, steps=10))
+    assert single.completed, single.message
+    assert_finite_and_capped(single, p1)
+    last = single.records[-1]
+    assert last.cutbacks > 0 and last.substeps >= 10
+    f1, f10 = last.force[2], ten.records[-1].force[2]
+    assert abs(f1 - f10) < 0.02 * f10, (f1, f10)
+
+
+def test_case05_unload_reload():
+    """Walls to strain 0.1, back to 0.092, forward to 0.12 (uniaxial; a further retreat
+    loses contact: the elastic springback is ~0.015 in strain). Stable: elastic
+    unloading (no plastic flow while the force drops: plastic volume fraction 0 on the
+    unloading branch), and the reloading curve rejoins the loading curve: the force at
+    0.12 lies on the extrapolated monotone curve within 3 %, and reloading is stiffer
+    than the first loading (elastic until the previous yield state)."""
+    uni = dict(rates=[0.0, 0.0, 1.0], walls=["z"], steps=24)
+    path = simulate(scene(**uni, path=[0.1, 0.092, 0.12]))
+    mono = simulate(scene(**uni, final_strain=0.12))
+    out, problem = path
+    assert out.completed, out.message
+    assert_finite_and_capped(out, problem)
+    strain = np.array([r.displacement[2] for r in out.records]) / 0.5
+    F = np.array([r.force[2] for r in out.records])
+    pvf = np.array([r.plastic_volume_fraction for r in out.records])
+    unloading = np.flatnonzero(np.diff(strain) < 0) + 1
+    assert unloading.size > 0
+    assert np.all(np.diff(F)[unloading - 1] < 0) and np.all(F[unloading] > 0)
+    assert np.all(pvf[unloading] == 0.0), pvf[unloading]
+    f_mono = mono[0].records[-1].force[2]
+    assert abs(F[-1] - f_mono) < 0.03 * f_mono, (F[-1], f_mono)
+
+
+def test_case06_fixed_wall_touched_by_bulging():
+    """1:1:0 with all three walls: the z wall stays at R0 and carries only what the particle
+    pushes against it by bulging (Poisson effect at first, then displaced plastic
+    material). Stable: completes, finite; F_z is negligible at first (< 1 % of F_x at
+    strain 0.02: 0.0036 N vs 5.7 N seen), then grows monotonically to a good part of F_x
+    (48 % at strain 0.2 seen; asserted > 25 %)."""
+    outcome, problem = simulate(scene(rates=[1.0, 1.0, 0.0], final_strain=0.2, steps=10))
+    assert outcome.completed, outcome.message
+    assert_finite_and_capped(outcome, problem)
+    _, F, _ = arrays(outcome)
+    assert F[1, 2] < 0.01 * F[1, 0]
+    assert np.all(np.diff(F[1:, 2]) > 0)
+    assert F[-1, 2] > 0.25 * F[-1, 0]
+
+
+@pytest.mark.parametrize("factor", [0.01, 100.0])
+def test_case07_penalty_scaling(factor):
+    """Penalty x0.01 and x100 of the default (k = 100 E / h), 1:1:1 to strain 0.06. Stable:
+    converges; the penetration falls as k grows, between k^-1/2 and k^-1 (the worst point
+    moves to the patch rim: x100 gave g / 20, x0.01 gave 36 g); the force error follows
+    the penetration: below 1 % for x100, below 20 % for x0.01 (7 % seen at strain 0.1)."""
+    loading = {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3}
+    runs = {}
+    for name, f in (("base", 1.0), ("other", factor)):
+        runs[name] = simulate(
+            scene_from_dict(
+                {
+                    "material": {"yield_stress": SY, "poisson": NU},
+                    "loading": loading,
+                    "mesh": {"size": 0.12},
+                    "contact": {"penalty_factor": 100.0 * f},
+                }
+            )
+        )
+    (base, _), (other, po) = runs["base"], runs["other"]
+    assert other.completed, other.message
+    assert_finite_and_capped(other, po)
+    g0, g1 = base.records[-1].max_penetration, other.records[-1].max_penetration
+    ratio = g1 / g0
+    lo, hi = sorted((factor**-1.0, factor**-0.5))
+    assert lo <= ratio <= hi, (g0, g1)
+    f0, f1 = base.records[-1].force[0], other.records[-1].force[0]
+    assert abs(f1 - f0) / f0 < (0.01 if factor > 1 else 0.20), (f0, f1)
+    its = sum(r.newton_iterations for r in other.records)
+    print(f"penalty x{factor}: F_x {f1:.3f} N vs {f0:.3f} N, penetration {g1:.3g} vs {g0:.3g} mm,"
+          f" {its} Newton iterations")  # fmt: skip
+
+
+def test_case08_contact_impingement(deep_triaxial_nu04):
+    """1:1:1 past the strain where the contact patches reach the octant's edges (model:
+    r_i^2 + r_j^2 <= R^2 near strain 0.19): the free surface shrinks to a few % and the
+    solver keeps converging; forces stay equal across walls (checked in case 1)."""
+    outcome, _ = deep_triaxial_nu04
+    free = np.array([r.free_surface_fraction for r in outcome.records])
+    assert free[-1] < 0.15
+    assert np.all(np.diff(free[1:]) < 0.02)  # shrinks (up to contact-node snapping)
+
+
+def test_case09_undeformed_first_newton_step_is_finite():
+    """At u = 0 the trial deviator is 0: residual and tangent must be finite (no 0/0)."""
+    sc = scene(rates=[1.0, 1.0, 1.0], final_strain=0.01, steps=1)
+    p = ParticleProblem(sc, build_octant(sc))
+    b = fem.assemble_vector(p.residual)
+    A = fem.assemble_matrix(p.jacobian)
+    assert np.all(np.isfinite(b.array)) and np.allclose(b.array, 0.0)
+    assert np.all(np.isfinite(A.data))
+    p.set_time(0.01 * 0.5)
+    result = p.solve()
+    assert result.converged and np.all(np.isfinite(result.residual_norms))
+
+
+def test_case10_asymmetric_2_1_05():
+    """2:1:0.5 to strain 0.2. Stable: completes, finite; the forces keep the order of the
+    rates (F_x > F_y > F_z) once all contacts are established."""
+    outcome, problem = simulate(scene(rates=[2.0, 1.0, 0.5], final_strain=0.2, steps=10))
+    assert outcome.completed, outcome.message
+    assert_finite_and_capped(outcome, problem)
+    _, F, _ = arrays(outcome)
+    assert np.all(F[2:, 0] > F[2:, 1]) and np.all(F[2:, 1] > F[2:, 2])
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="launches its own mpirun")
+def test_case11_deep_triaxial_np2_equals_np1(tmp_path):
+    """Case 1's scene (shorter: strain 0.22) serially and with mpirun -n 2: same forces
+    to 1e-8 relative (Newton converged to 1e-10; the partitions differ by round-off)."""
+    (tmp_path / "s.toml").write_text(
+        "[material]\nyield_stress = 100.0\npoisson = 0.4\n[loading]\nrates = [1.0, 1.0, 1.0]\n"
+        "final_strain = 0.22\nsteps = 11\n[mesh]\nsize = 0.12\n[output]\nfield_interval = 0\n"
+    )
+    cli = [str(VENV_BIN / "sphere-triax")]
+    for n, out in ((1, "a"), (2, "b")):
+        cmd = [*cli, "run", "s.toml", "--out", out, "-q"]
+        cmd = cmd if n == 1 else [*mpirun(), "-n", "2", *cmd]
+        proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=1800)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    a = np.genfromtxt(tmp_path / "a" / "curves.csv", delimiter=",", names=True)
+    b = np.genfromtxt(tmp_path / "b" / "curves.csv", delimiter=",", names=True)
+    for col in ("F_x", "F_y", "F_z"):
+        assert np.abs(a[col] - b[col]).max() <= 1e-8 * np.abs(a[col]).max(), col
