@@ -54,6 +54,11 @@ class RigidWalls:
             self.positions[i].value = self.radius - float(d[i])
 
     def compile_forces(self, u) -> None:
+        # int k g^2 dA: with the forces, the force-weighted mean penetration (what the
+        # penalty costs in position); nodal maxima can exceed it between quadrature points
+        self._work_form = fem.form(
+            sum(self.penalty * self.penetration(u, i) ** 2 * self._ds for i in self.axes)
+        )
         self._force_forms = {
             i: fem.form(OCTANT_TO_PARTICLE_FORCE * self.penalty * self.penetration(u, i) * self._ds)
             for i in self.axes
@@ -65,6 +70,14 @@ class RigidWalls:
         for i, f in self._force_forms.items():
             out[i] = comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM)
         return out
+
+    def mean_penetration(self, forces: np.ndarray, comm: MPI.Comm) -> float:
+        """Force-weighted mean penetration (mm): int k g^2 dA / int k g dA over all walls."""
+        work = OCTANT_TO_PARTICLE_FORCE * comm.allreduce(
+            fem.assemble_scalar(self._work_form), op=MPI.SUM
+        )
+        total = float(np.sum(forces))
+        return work / total if total > 0 else 0.0
 
     def max_penetration(self, u, surface_dofs, dof_coords, comm: MPI.Comm) -> float:
         """Largest penetration (mm) at the curved-surface nodes over all walls."""

@@ -32,7 +32,7 @@ CSV_COLUMNS = (
     "volume_ratio", "free_surface_fraction", "plastic_volume_fraction",
 )  # fmt: skip
 #: Further per-step quantities, in curves.h5 only (plus coalesced_<a>-<b> flags).
-EXTRA_COLUMNS = ("substeps", "cutbacks", "max_penetration", "wall_time")
+EXTRA_COLUMNS = ("substeps", "cutbacks", "max_penetration", "mean_penetration", "wall_time")
 
 
 def git_sha() -> str:
@@ -64,6 +64,7 @@ def records_to_columns(records) -> dict[str, np.ndarray]:
         "cutbacks": np.array([r.cutbacks for r in records], dtype=np.int64),
         "volume_ratio": np.array([r.volume_ratio for r in records]),
         "max_penetration": np.array([r.max_penetration for r in records]),
+        "mean_penetration": np.array([r.mean_penetration for r in records]),
         "wall_time": np.array([r.wall_time for r in records]),
         "free_surface_fraction": np.array([r.free_surface_fraction for r in records]),
         "plastic_volume_fraction": np.array([r.plastic_volume_fraction for r in records]),

@@ -331,6 +331,9 @@ class ParticleProblem:
             out["yielding"] = self.history["yielding"]
         return out
 
+    def mean_penetration(self, forces: np.ndarray) -> float:
+        return self.walls.mean_penetration(forces, self.comm)
+
     def max_penetration(self) -> float:
         return self.walls.max_penetration(self.u, self._surface_dofs, self._dof_coords, self.comm)
 

@@ -37,7 +37,8 @@ class StepRecord:
     substeps: int
     cutbacks: int
     volume_ratio: float
-    max_penetration: float
+    max_penetration: float  # at the surface nodes
+    mean_penetration: float  # force-weighted, at the quadrature points the penalty acts on
     wall_time: float
     free_surface_fraction: float
     plastic_volume_fraction: float  # volume fraction that flowed in the last sub-step
@@ -52,16 +53,18 @@ class RunOutcome:
 
 
 def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
+    force = problem.wall_forces()
     return StepRecord(
         step=step,
         time=problem.time,
         displacement=problem.wall_displacements(problem.time),
-        force=problem.wall_forces(),
+        force=force,
         newton_iterations=its,
         substeps=substeps,
         cutbacks=cutbacks,
         volume_ratio=problem.volume_ratio(),
         max_penetration=problem.max_penetration(),
+        mean_penetration=problem.mean_penetration(force),
         wall_time=_time.perf_counter() - t0,
         free_surface_fraction=problem.free_surface_fraction(),
         plastic_volume_fraction=zones.plastic_volume_fraction() if zones else 0.0,
