@@ -1,4 +1,9 @@
-"""Command line: ``sphere-triax run SCENE.toml --out DIR`` and ``sphere-triax check SCENE``.
+"""Command line of sphere-triax.
+
+    sphere-triax run SCENE.toml --out DIR       simulate one scene
+    sphere-triax check SCENE.toml               validate a scene, print it resolved
+    sphere-triax fit RUN_DIR... --out DIR       hardness fits, Table 1, Fig. 3, DEM parameters
+    sphere-triax study PRESET --out DIR         the Table 1 matrix (resumable), then fit
 
 User errors (bad scene, missing file, unusable output folder) print one line and exit 2.
 """
@@ -40,6 +45,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", "-q", action="store_true", help="no per-step log")
     check = sub.add_parser("check", help="validate a scene and print it resolved")
     check.add_argument("scene", type=Path)
+    fit = sub.add_parser("fit", help="fit the hardness over run folders: Table 1, Fig. 3")
+    fit.add_argument("runs", type=Path, nargs="+", help="run folders (scene.toml + curves)")
+    fit.add_argument("--out", type=Path, required=True)
+    fit.add_argument("--consistency", choices=("first_order", "exact"), default="first_order")
+    study = sub.add_parser("study", help="run the Table 1 matrix at a preset, then fit")
+    study.add_argument("preset", choices=("ci", "medium", "paper"))
+    study.add_argument("--out", type=Path, required=True)
+    study.add_argument("--quiet", "-q", action="store_true")
     return p
 
 
@@ -54,8 +67,73 @@ def _print_table(records, radius: float) -> None:
         )
 
 
+def _fit(run_dirs, out: Path, consistency: str) -> int:
+    from sphere_triax.analysis.table1 import (
+        plot_fig3,
+        table1,
+        write_dem_parameters,
+        write_table1,
+    )
+
+    for d in run_dirs:
+        if not (d / "scene.toml").is_file():
+            print(f"sphere-triax: error: {d}: no scene.toml (not a run folder)", file=sys.stderr)
+            return EXIT_USER_ERROR
+        if not ((d / "curves.h5").is_file() or (d / "curves.csv").is_file()):
+            print(f"sphere-triax: error: {d}: no curves.h5 or curves.csv", file=sys.stderr)
+            return EXIT_USER_ERROR
+    try:
+        result = table1(run_dirs, consistency=consistency)
+    except (SceneError, ValueError, KeyError) as e:
+        print(f"sphere-triax: error: {e}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    out.mkdir(parents=True, exist_ok=True)
+    paths = write_table1(result, out)
+    write_dem_parameters(result, out)
+    keys = [m.key for m in result.materials]
+    for sy, nu in keys:
+        plot_fig3(result, out / f"fig3_sy{sy:g}_nu{nu:g}.png", material=(sy, nu))
+    print(paths["md"].read_text(), end="")
+    return 0
+
+
+def _study(preset: str, out: Path, quiet: bool) -> int:
+    from mpi4py import MPI
+
+    from sphere_triax.simulation import simulate
+    from sphere_triax.study import is_done, study_scenes
+
+    comm = MPI.COMM_WORLD
+    logging.basicConfig(
+        level=logging.WARNING if quiet or comm.rank != 0 else logging.INFO, format="%(message)s"
+    )
+    scenes = study_scenes(preset)
+    failed = []
+    for name, scene in scenes.items():
+        run_dir = out / name
+        if comm.bcast(is_done(run_dir, scene) if comm.rank == 0 else None, root=0):
+            if comm.rank == 0:
+                print(f"{name}: already completed")
+            continue
+        outcome, _ = simulate(scene, run_dir, comm)
+        if comm.rank == 0:
+            print(f"{name}: {outcome.message}", flush=True)
+        if not outcome.completed:
+            failed.append(name)
+    status = 0
+    if comm.rank == 0:
+        status = _fit([out / n for n in scenes], out / "table1", "first_order")
+        if failed:
+            print(f"sphere-triax: {len(failed)} runs stopped early: {', '.join(failed)}")
+    return status or (1 if failed else 0)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "fit":
+        return _fit(args.runs, args.out, args.consistency)
+    if args.command == "study":
+        return _study(args.preset, args.out, args.quiet)
     try:
         scene = load_scene(args.scene)
     except SceneError as e:

@@ -32,7 +32,7 @@ FINAL_STRAIN = 0.22
 @dataclass(frozen=True)
 class Preset:
     mesh_size: float
-    strain_step: float
+    strain_step: float  # reported increment, also the largest sub-step
     field_interval: int = 0
 
 
@@ -63,6 +63,7 @@ def study_scenes(preset: str, materials=MATERIALS, loadings=LOADINGS) -> dict[st
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": FINAL_STRAIN, "steps": steps},
                     "mesh": {"size": p.mesh_size},
+                    "solver": {"max_strain_increment": p.strain_step},
                     "output": {"field_interval": p.field_interval},
                 }
             )
