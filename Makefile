@@ -5,7 +5,7 @@ STAMP := $(VENV)/.sphere-triax-setup
 OUT ?= results/default
 PYTEST_ARGS ?=
 
-.PHONY: setup run test test-mpi lint ctest clean
+.PHONY: setup run test lint ctest clean paper fig2
 
 setup: $(STAMP)
 
@@ -25,3 +25,11 @@ ctest: setup
 
 clean:
 	rm -rf build results
+
+# The Table 1 matrix at the paper-grade preset (hours on 2 cores; resumable), then the fits.
+paper: setup
+	$(BIN)/mpirun -n 2 $(BIN)/sphere-triax study paper --out results/paper
+
+# Fig. 2 of the paper at a fine mesh.
+fig2: setup
+	$(BIN)/mpirun -n 2 $(BIN)/python demos/demo_fig2.py --out results/fig2

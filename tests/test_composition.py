@@ -45,7 +45,7 @@ def test_triaxial_plastic_scene_has_three_wall_terms_and_history():
     assert _count(p.residual_ufl, Conditional) >= 1
     names = sorted(c.name for c in p.residual_ufl.coefficients())
     assert names == ["displacement", "plastic_metric"]
-    assert set(p.history) == {"plastic_metric", "equivalent_plastic_strain"}
+    assert set(p.history) == {"plastic_metric", "equivalent_plastic_strain", "yielding"}
 
 
 def test_fixed_declared_wall_is_assembled():

@@ -37,7 +37,7 @@ converged step the history becomes :math:`\bar b_e = s/\mu + x I` with x the rea
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import ufl
 
@@ -46,10 +46,15 @@ _SQRT_2_3 = math.sqrt(2.0 / 3.0)
 
 @dataclass(frozen=True)
 class NeoHookean:
-    """Compressible neo-Hookean solid; E and mu, kappa in MPa."""
+    """Compressible neo-Hookean solid; E and mu, kappa in MPa.
+
+    ``symbols`` may map "mu" and "kappa" to UFL constants that the forms use instead of the
+    numbers (the solver passes fem.Constants, so that one compiled form serves every
+    material)."""
 
     young: float
     poisson: float
+    symbols: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         if self.young <= 0:
@@ -70,9 +75,18 @@ class NeoHookean:
     def bulk_modulus(self) -> float:
         return self.young / (3.0 * (1.0 - 2.0 * self.poisson))
 
+    @property
+    def mu(self):
+        """Shear modulus as used in forms (a symbol if bound, else the number)."""
+        return self.symbols["mu"] if self.symbols else self.shear_modulus
+
+    @property
+    def kappa(self):
+        return self.symbols["kappa"] if self.symbols else self.bulk_modulus
+
     def kirchhoff_volumetric(self, J):
         """J U'(J) of the volumetric energy U = kappa/2 [(J^2-1)/2 - ln J]."""
-        return 0.5 * self.bulk_modulus * (J**2 - 1.0)
+        return 0.5 * self.kappa * (J**2 - 1.0)
 
     def pressure_of_volume_ratio(self, J):
         """Cauchy pressure p = -tr(sigma)/3 at volume ratio J (works on floats and UFL)."""
@@ -82,7 +96,7 @@ class NeoHookean:
         """Kirchhoff stress; ``G`` is the plastic metric (None = identity, purely elastic)."""
         J = ufl.det(F)
         be = _isochoric_trial(F, G)
-        return self.kirchhoff_volumetric(J) * ufl.Identity(3) + self.shear_modulus * ufl.dev(be)
+        return self.kirchhoff_volumetric(J) * ufl.Identity(3) + self.mu * ufl.dev(be)
 
 
 def _isochoric_trial(F, G):
@@ -97,25 +111,30 @@ class J2Plasticity:
 
     elastic: NeoHookean
     yield_stress: float
+    symbols: dict | None = field(default=None, compare=False, repr=False)  # "sy"
 
     def __post_init__(self):
         if self.yield_stress <= 0:
             raise ValueError(f"yield_stress must be > 0, got {self.yield_stress}")
 
+    @property
+    def sy(self):
+        return self.symbols["sy"] if self.symbols else self.yield_stress
+
     def _trial(self, F, G):
-        mu = self.elastic.shear_modulus
+        mu = self.elastic.mu
         be_tr = _isochoric_trial(F, G)
         s_tr = mu * ufl.dev(be_tr)
         # |s_tr| is 0 in the undeformed state: the tiny regularisation keeps s_tr/|s_tr| and
         # its derivative finite there; it is 1e-12 of mu, far below any yield stress.
         norm = ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)
-        f_tr = norm - _SQRT_2_3 * self.yield_stress
+        f_tr = norm - _SQRT_2_3 * self.sy
         return be_tr, s_tr, norm, f_tr
 
     def deviator(self, F, G):
         """Return-mapped Kirchhoff deviator s at F, given the previous plastic metric G."""
         _, s_tr, norm, f_tr = self._trial(F, G)
-        return ufl.conditional(ufl.gt(f_tr, 0.0), _SQRT_2_3 * self.yield_stress / norm, 1.0) * s_tr
+        return ufl.conditional(ufl.gt(f_tr, 0.0), _SQRT_2_3 * self.sy / norm, 1.0) * s_tr
 
     def kirchhoff(self, F, G):
         J = ufl.det(F)
@@ -128,13 +147,12 @@ class J2Plasticity:
 
     def plastic_strain_increment(self, F, G):
         be_tr, _, _, f_tr = self._trial(F, G)
-        mu_bar = self.elastic.shear_modulus * ufl.tr(be_tr) / 3.0
+        mu_bar = self.elastic.mu * ufl.tr(be_tr) / 3.0
         return _SQRT_2_3 * ufl.max_value(f_tr, 0.0) / (2.0 * mu_bar)
 
     def updated_metric(self, F, G):
         """Plastic metric after the step, from det(s/mu + x I) = 1 solved in closed form."""
-        mu = self.elastic.shear_modulus
-        A = self.deviator(F, G) / mu
+        A = self.deviator(F, G) / self.elastic.mu
         # det(A + xI) = x^3 + p x + det A for traceless A, p = -tr(A^2)/2 <= 0; set it to 1:
         # x^3 + p x + q = 0, q = det A - 1 < 0. One real root (Cardano), written so that no
         # cube root of a negative number and no cancellation occur: u1 u2 = -p^3/27 >= 0.
@@ -159,8 +177,9 @@ def von_mises(kirchhoff, F):
     return ufl.sqrt(1.5 * ufl.inner(ufl.dev(sigma), ufl.dev(sigma)))
 
 
-def material_from_scene(scene) -> NeoHookean | J2Plasticity:
-    elastic = NeoHookean(scene.material.young, scene.material.poisson)
+def material_from_scene(scene, symbols: dict | None = None) -> NeoHookean | J2Plasticity:
+    """The scene's law; with ``symbols`` ("mu", "kappa", "sy" -> UFL constants) bound."""
+    elastic = NeoHookean(scene.material.young, scene.material.poisson, symbols)
     if scene.material.yield_stress is None:
         return elastic
-    return J2Plasticity(elastic, scene.material.yield_stress)
+    return J2Plasticity(elastic, scene.material.yield_stress, symbols)

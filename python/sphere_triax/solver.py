@@ -113,7 +113,16 @@ class ParticleProblem:
 
         F = ufl.Identity(3) + ufl.grad(self.u)
         self.F = F
-        self.material: NeoHookean | J2Plasticity = material_from_scene(scene)
+        # moduli as Constants: the compiled forms do not depend on the material's numbers
+        law = material_from_scene(scene)
+        elastic = law if isinstance(law, NeoHookean) else law.elastic
+        symbols = {
+            "mu": fem.Constant(mesh, elastic.shear_modulus),
+            "kappa": fem.Constant(mesh, elastic.bulk_modulus),
+        }
+        if scene.plastic:
+            symbols["sy"] = fem.Constant(mesh, float(scene.material.yield_stress))
+        self.material: NeoHookean | J2Plasticity = material_from_scene(scene, symbols)
         self.history: dict[str, fem.Function] = {}
         if isinstance(self.material, J2Plasticity):
             self._make_history(mesh)
