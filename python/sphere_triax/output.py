@@ -24,6 +24,7 @@ from mpi4py import MPI
 
 from sphere_triax import __version__, compat
 from sphere_triax.analysis.stages import stages_report
+from sphere_triax.files import atomic_write_text
 from sphere_triax.scene import Scene, scene_to_toml
 
 #: The foundation columns, then the particle state (V/V0, free surface, plastic volume).
@@ -47,12 +48,6 @@ def git_sha() -> str:
         return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def records_to_columns(records) -> dict[str, np.ndarray]:
@@ -135,7 +130,7 @@ class RunWriter:
             shutil.rmtree(self.dir / "fields", ignore_errors=True)
             shutil.rmtree(self.dir / "fields.partial", ignore_errors=True)
             (self.dir / "fields.partial").mkdir()
-            _atomic_write_text(self.dir / "scene.toml", self.meta["scene"])
+            atomic_write_text(self.dir / "scene.toml", self.meta["scene"])
         comm.barrier()
         self._fields = None
         if scene.output.field_interval > 0:
@@ -153,7 +148,7 @@ class RunWriter:
             lines.append(
                 ",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row)
             )
-        _atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
+        atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
         tmp = self.dir / "curves.h5.tmp"
         with h5py.File(tmp, "w") as f:
             for name, values in cols.items():
@@ -187,7 +182,7 @@ class RunWriter:
                 "wall_time_s": wall_time,
                 **{k: v for k, v in self.meta.items() if k != "scene"},
             }
-            _atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")
+            atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")
             stages = stages_report(
                 records_to_columns(outcome.records),
                 self.scene.particle.radius,
@@ -196,5 +191,5 @@ class RunWriter:
                 self.scene.material.yield_stress,
                 self.problem.material_bulk_modulus,
             )
-            _atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
+            atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
         self.comm.barrier()

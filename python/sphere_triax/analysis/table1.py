@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from sphere_triax import __version__
+from sphere_triax.files import atomic_write_text
 from sphere_triax.scene import AXES, load_scene
 
 from .hardness_fit import (
@@ -130,20 +131,6 @@ def _clean(obj: Any) -> Any:
         v = float(obj)
         return v if math.isfinite(v) else None
     return obj
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _fmt(v: float | None, spec: str = ".1f") -> str:
@@ -751,10 +738,10 @@ def write_table1(result: Table1Result, out_dir: str | Path) -> dict[str, Path]:
     out_dir = Path(out_dir)
     data = result.to_dict()
     paths = {
-        "json": _atomic_write_text(
+        "json": atomic_write_text(
             out_dir / "table1.json", json.dumps(data, indent=2, allow_nan=False) + "\n"
         ),
-        "md": _atomic_write_text(out_dir / "table1.md", _markdown(result)),
+        "md": atomic_write_text(out_dir / "table1.md", _markdown(result)),
     }
     return paths
 
@@ -1036,5 +1023,5 @@ def write_dem_parameters(result: Table1Result, out_dir: str | Path) -> list[Path
         }
         name = f"dem_sy{m.yield_stress:g}_nu{m.poisson:g}.json"
         text = json.dumps(_clean(data), indent=2, allow_nan=False) + "\n"
-        paths.append(_atomic_write_text(out_dir / name, text))
+        paths.append(atomic_write_text(out_dir / name, text))
     return paths
