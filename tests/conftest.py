@@ -28,13 +28,17 @@ def _collective_cleanup():
     MPI.COMM_WORLD.barrier()
 
 
-@pytest.fixture
-def shared_tmp():
-    """A temporary folder made on rank 0 and shared with every rank."""
+def make_shared_tmp() -> Path:
+    """A temporary folder made on rank 0 and broadcast, so that collective writers (XDMF)
+    see one path on every rank."""
     comm = MPI.COMM_WORLD
     path = tempfile.mkdtemp(prefix="sphere-triax-") if comm.rank == 0 else None
-    path = comm.bcast(path, root=0)
-    yield Path(path)
+    return Path(comm.bcast(path, root=0))
+
+
+@pytest.fixture
+def shared_tmp():
+    return make_shared_tmp()
 
 
 def mpirun() -> list[str]:

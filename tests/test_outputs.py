@@ -8,7 +8,9 @@ import json
 import h5py
 import numpy as np
 import pytest
+from mpi4py import MPI
 
+from conftest import make_shared_tmp
 from sphere_triax import compat
 from sphere_triax.cli import main
 from sphere_triax.output import CSV_COLUMNS
@@ -30,9 +32,11 @@ field_interval = 1
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("run")
-    (root / "scene.toml").write_text(SCENE)
+def run_dir():
+    root = make_shared_tmp()
+    if MPI.COMM_WORLD.rank == 0:
+        (root / "scene.toml").write_text(SCENE)
+    MPI.COMM_WORLD.barrier()
     assert main(["run", str(root / "scene.toml"), "--out", str(root / "out"), "-q"]) == 0
     return root
 
@@ -75,11 +79,14 @@ def test_fields_and_status(run_dir):
     assert json.loads((out / "run.json").read_text())["status"] == "completed"
 
 
-def test_stopped_run_keeps_converged_steps(tmp_path):
+def test_stopped_run_keeps_converged_steps(shared_tmp):
     """One Newton iteration and no cutbacks cannot reach strain 0.02: the run must stop at
     once with status 'stopped', the undeformed row kept and the reason named."""
+    tmp_path = shared_tmp
     scene = tmp_path / "scene.toml"
-    scene.write_text(SCENE + "\n[solver]\nmax_newton_iterations = 1\nmax_cutbacks = 0\n")
+    if MPI.COMM_WORLD.rank == 0:
+        scene.write_text(SCENE + "\n[solver]\nmax_newton_iterations = 1\nmax_cutbacks = 0\n")
+    MPI.COMM_WORLD.barrier()
     assert main(["run", str(scene), "--out", str(tmp_path / "out"), "-q"]) == 1
     summary = json.loads((tmp_path / "out" / "run.json").read_text())
     assert summary["status"] == "stopped"
