@@ -220,21 +220,23 @@ class ParticleProblem:
 
     def _rigid_body_modes(self):
         """Translations and rotations: the near-nullspace GAMG needs for elasticity."""
+        from dolfinx.la import orthonormalize  # noqa: PLC0415 (only GAMG needs it)
+
         x = self._dof_coords[: self.V.dofmap.index_map.size_local]
         n = x.shape[0]
-        basis = [self.u.x.petsc_vec.duplicate() for _ in range(6)]
         arrays = [np.zeros((n, 3)) for _ in range(6)]
         for i in range(3):
             arrays[i][:, i] = 1.0
         arrays[3][:, 0], arrays[3][:, 1] = -x[:, 1], x[:, 0]
         arrays[4][:, 0], arrays[4][:, 2] = x[:, 2], -x[:, 0]
         arrays[5][:, 1], arrays[5][:, 2] = -x[:, 2], x[:, 1]
-        for vec, arr in zip(basis, arrays, strict=True):
-            vec.array[:] = arr.ravel()
-        from dolfinx.la import orthonormalize  # noqa: PLC0415 (only GAMG needs it)
-
-        orthonormalize(basis)
-        return PETSc.NullSpace().create(vectors=basis, comm=self.comm)
+        basis = [fem.Function(self.V) for _ in range(6)]
+        for f, arr in zip(basis, arrays, strict=True):
+            f.x.array[: 3 * n] = arr.ravel()
+            f.x.scatter_forward()
+        orthonormalize([f.x for f in basis])
+        self._near_nullspace_basis = basis  # keeps the arrays the PETSc vectors wrap alive
+        return PETSc.NullSpace().create(vectors=[f.x.petsc_vec for f in basis], comm=self.comm)
 
     # -- SNES callbacks -----------------------------------------------------------------
     def _set_u(self, x) -> None:
