@@ -3,8 +3,13 @@
 # Finds a Python >= 3.12 on the PATH, else through pyenv; installs DOLFINx 0.11 from the
 # PyPI wheel dolfinx-solver-real (real PETSc with MUMPS, mpich), gmsh, h5py, numpy and this
 # project in editable mode with its test extras.
+#
+# SPHERE_TRIAX_SYSTEM_DOLFINX=1 (the container, Debian trixie's python3-dolfinx-real 0.9):
+# the venv sees the system's site-packages and only the project and its test tools are
+# installed from PyPI.
 set -eu
 venv=${1:-.venv}
+system=${SPHERE_TRIAX_SYSTEM_DOLFINX:-0}
 
 find_python() {
     for cand in python3.14 python3.13 python3.12 python3; do
@@ -22,13 +27,23 @@ find_python() {
     return 1
 }
 
-if [ ! -x "$venv/bin/python" ]; then
-    py=$(find_python) || { echo "setup: no Python >= 3.12 found (PATH or pyenv)" >&2; exit 1; }
-    echo "setup: creating $venv with $py"
-    "$py" -m venv "$venv"
+if [ "$system" = 1 ]; then
+    if [ ! -x "$venv/bin/python" ]; then
+        echo "setup: creating $venv on the system's DOLFINx"
+        python3 -m venv --system-site-packages "$venv"
+    fi
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-build-isolation \
+        --no-deps -e .
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check pytest ruff
+else
+    if [ ! -x "$venv/bin/python" ]; then
+        py=$(find_python) || { echo "setup: no Python >= 3.12 found (PATH or pyenv)" >&2; exit 1; }
+        echo "setup: creating $venv with $py"
+        "$py" -m venv "$venv"
+    fi
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check \
+        dolfinx-solver-real==0.11.0.post0 gmsh==4.15.2 h5py numpy scipy matplotlib
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test]"
 fi
-"$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip
-"$venv/bin/python" -m pip install -q --disable-pip-version-check \
-    dolfinx-solver-real==0.11.0.post0 gmsh==4.15.2 h5py numpy scipy matplotlib
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test]"
-"$venv/bin/python" -c 'import dolfinx_solver, dolfinx, gmsh, h5py; print("setup: DOLFINx", dolfinx.__version__, "ready in", __import__("sys").prefix)'
+"$venv/bin/python" -c 'import sphere_triax.compat, dolfinx, gmsh, h5py; print("setup: DOLFINx", dolfinx.__version__, "ready in", __import__("sys").prefix)'
