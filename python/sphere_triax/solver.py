@@ -248,7 +248,10 @@ class ParticleProblem:
         with b.localForm() as b_local:
             b_local.set(0.0)
         fem.petsc.assemble_vector(b, self.residual)
-        fem.petsc.apply_lifting(b, [self.jacobian], [self.bcs], [x], -1.0)
+        # No lifting: the only Dirichlet conditions are the homogeneous symmetry conditions
+        # u_i = 0, which every iterate satisfies (u starts at 0, Newton corrections vanish
+        # on those rows), so A (g - x) = 0 there; lifting would assemble the Jacobian of
+        # every cell on the planes at every residual evaluation for nothing.
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fem.petsc.set_bc(b, self.bcs, x, -1.0)
 

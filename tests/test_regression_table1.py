@@ -1,0 +1,52 @@
+"""Regression against the paper: Table 1 (H for the four materials) at the CI preset.
+
+Runs ``sphere-triax study ci`` (4 materials x 4 proportional triaxial loadings, 0.12 mm
+elements, strain steps 0.02) under ``mpirun -n 2`` and fits H per material.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+from conftest import VENV_BIN, mpirun
+from mpi4py import MPI
+
+from sphere_triax.analysis.table1 import PAPER_TABLE1
+
+pytestmark = pytest.mark.mpi
+
+# Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
+# in benchmarks/results/table1_presets.md, same machine, same code):
+#   the finest preset run so far ("medium", 0.08 mm, steps 0.01) differs from Table 1 by
+#   d_fine; the CI preset differs from the medium one by d_coarse (its discretisation error);
+#   tolerance = d_fine + d_coarse, rounded up to the next 0.5 %.
+TOLERANCE = {
+    (100.0, 0.3): None,
+    (100.0, 0.4): None,
+    (200.0, 0.3): None,
+    (200.0, 0.4): None,
+}
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("launches its own mpirun")
+    out = tmp_path_factory.mktemp("study_ci")
+    cmd = [*mpirun(), "-n", "2", str(VENV_BIN / "sphere-triax"), "study", "ci", "--out",
+           str(out), "-q"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=2400)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return json.loads((out / "table1" / "table1.json").read_text())
+
+
+@pytest.mark.parametrize("sy,nu,H_paper,rms_paper", PAPER_TABLE1)
+def test_hardness_matches_table1(table, sy, nu, H_paper, rms_paper):
+    row = next(m for m in table["materials"] if (m["yield_stress"], m["poisson"]) == (sy, nu))
+    assert row["n_loadings"] == 4 and row["points_converged"]
+    rel = abs(row["H"] - H_paper) / H_paper
+    assert rel <= TOLERANCE[(sy, nu)], (row["H"], H_paper, rel)
+    # the constant-H model fits our curves at least as well as the paper's fits its own
+    assert row["rms"] < rms_paper, (row["rms"], rms_paper)
