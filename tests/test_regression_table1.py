@@ -10,9 +10,9 @@ import json
 import subprocess
 
 import pytest
-from conftest import VENV_BIN, mpirun
 from mpi4py import MPI
 
+from conftest import VENV_BIN, mpirun
 from sphere_triax.analysis.table1 import PAPER_TABLE1
 
 pytestmark = pytest.mark.mpi
