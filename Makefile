@@ -18,6 +18,7 @@ run: setup
 
 test: setup
 	$(BIN)/ruff check python tests demos benchmarks
+	$(BIN)/ruff format --check python tests demos benchmarks
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 ctest: setup
