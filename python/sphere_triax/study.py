@@ -5,7 +5,10 @@ loadings with the fastest wall along x (documented in the README and in table1.m
 
     1:1:1, 1:1:0.5, 1:0.5:0.5, 1:1:0.25
 
-each run to a strain beyond the model's contact impingement (the fit stops there). A study
+each run to one reported step past the strain at which the truncated-sphere model (at
+H = 1.8 sy, close to every fitted H) reaches contact impingement: the fit uses no point
+beyond it, and deep in stage 4 the FE solve gets slow (sy = 200, nu = 0.4, 1:1:1 at 0.08 mm
+crawled for > 20 min past strain 0.2). A study
 folder holds one run folder per (material, loading); a run whose ``run.json`` says
 ``completed`` for the same scene is not run again, so a crashed or interrupted study is
 resumed by running the same command.
@@ -22,11 +25,26 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.scene import Scene, load_scene, scene_from_dict
 
 MATERIALS = ((100.0, 0.3), (100.0, 0.4), (200.0, 0.3), (200.0, 0.4))  # (sy MPa, nu)
 LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
-FINAL_STRAIN = 0.22
+MAX_FINAL_STRAIN = 0.24
+
+
+def final_strain(rates, yield_stress, poisson, step, radius=0.5, young=1.0e4) -> float:
+    """One reported step past the model's impingement strain (at most MAX_FINAL_STRAIN)."""
+    strain = np.arange(1, round(MAX_FINAL_STRAIN / 0.001) + 1) * 0.001
+    d = np.outer(strain, np.asarray(rates) / max(rates)) * radius
+    sol = wall_response(
+        d, [True] * 3, radius, 1.8 * yield_stress, float(bulk_modulus(young, poisson))
+    )
+    invalid = np.flatnonzero(~np.asarray(sol.valid))
+    limit = strain[invalid[0]] if invalid.size else MAX_FINAL_STRAIN
+    return min(MAX_FINAL_STRAIN, step * (np.floor(limit / step + 1e-9) + 1))
 
 
 @dataclass(frozen=True)
@@ -54,14 +72,15 @@ def run_name(yield_stress: float, poisson: float, rates) -> str:
 def study_scenes(preset: str, materials=MATERIALS, loadings=LOADINGS) -> dict[str, Scene]:
     """Scenes of the matrix, keyed by run folder name."""
     p = PRESETS[preset]
-    steps = round(FINAL_STRAIN / p.strain_step)
     out = {}
     for sy, nu in materials:
         for rates in loadings:
+            end = final_strain(rates, sy, nu, p.strain_step)
+            steps = round(end / p.strain_step)
             out[run_name(sy, nu, rates)] = scene_from_dict(
                 {
                     "material": {"yield_stress": sy, "poisson": nu},
-                    "loading": {"rates": list(rates), "final_strain": FINAL_STRAIN, "steps": steps},
+                    "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
                     "mesh": {"size": p.mesh_size},
                     "solver": {"max_strain_increment": p.strain_step},
                     "output": {"field_interval": p.field_interval},
