@@ -19,14 +19,21 @@ pytestmark = pytest.mark.mpi
 
 # Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
 # in benchmarks/results/table1_presets.md, same machine, same code):
-#   the finest preset run so far ("medium", 0.08 mm, steps 0.01) differs from Table 1 by
-#   d_fine; the CI preset differs from the medium one by d_coarse (its discretisation error);
+#   d_fine   = |H_medium - H_paper| / H_paper: the finest preset run so far ("medium",
+#              0.08 mm, steps 0.01) against Table 1 (the paper preset, 0.05 mm, not yet run);
+#   d_coarse = |H_ci - H_medium| / H_medium: the discretisation error of the CI preset;
 #   tolerance = d_fine + d_coarse, rounded up to the next 0.5 %.
+#     (100, 0.3): 1.93 % + 1.79 % = 3.72 % -> 4.0 %
+#     (100, 0.4): 2.57 % + 1.73 % = 4.30 % -> 4.5 %
+#     (200, 0.3): 0.94 % + 1.50 % = 2.44 % -> 2.5 %
+#     (200, 0.4): 3.00 % + 1.40 % = 4.40 % -> 4.5 %
+# The CI run is deterministic; the slack above its measured deviation (-3.70, -4.23, -2.44,
+# -4.36 %) is only the rounding: a change that moves H_ci by more than that fails here.
 TOLERANCE = {
-    (100.0, 0.3): None,
-    (100.0, 0.4): None,
-    (200.0, 0.3): None,
-    (200.0, 0.4): None,
+    (100.0, 0.3): 0.040,
+    (100.0, 0.4): 0.045,
+    (200.0, 0.3): 0.025,
+    (200.0, 0.4): 0.045,
 }
 
 
