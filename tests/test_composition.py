@@ -52,3 +52,12 @@ def test_fixed_declared_wall_is_assembled():
     """A declared wall with rate 0 still adds its term (the particle may bulge against it)."""
     p = _problem(loading={"rates": [1.0, 1.0, 0.0], "walls": ["x", "y", "z"]})
     assert _count(p.residual_ufl, MaxValue) == 3
+
+
+def test_mesh_does_not_depend_on_earlier_scenes():
+    """gmsh keeps options between meshes of one session: a refined mesh built after a
+    coarse one must be the same as when built first."""
+    refined = scene_from_dict({"mesh": {"size": 0.2, "pole_size": 0.05, "pole_radius": 0.2}})
+    first = build_octant(refined).num_cells
+    build_octant(scene_from_dict({"mesh": {"size": 0.25}}))
+    assert build_octant(refined).num_cells == first

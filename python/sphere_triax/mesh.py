@@ -85,8 +85,11 @@ def _pole_refinement(radius: float, scene: Scene) -> None:
 def build_octant(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> OctantMesh:
     """Mesh the octant on rank 0 (deterministic: one gmsh thread, fixed algorithms)."""
     radius = scene.particle.radius
-    if not gmsh.isInitialized():
-        gmsh.initialize(interruptible=False)
+    # A fresh gmsh session per mesh: options such as Mesh.MeshSizeMin persist in a session
+    # and would make one scene's mesh depend on the scenes meshed before it.
+    if gmsh.isInitialized():
+        gmsh.finalize()
+    gmsh.initialize(interruptible=False)
     gmsh.option.setNumber("General.Terminal", 0)
     gmsh.option.setNumber("General.NumThreads", 1)
     gmsh.model.add("octant")
@@ -106,7 +109,7 @@ def build_octant(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> OctantMesh:
         if scene.mesh.degree > 1:
             gmsh.model.mesh.setOrder(scene.mesh.degree)
     mesh, cell_tags, facet_tags = compat.model_to_mesh(gmsh.model, comm, 0, gdim=3)
-    gmsh.model.remove()
+    gmsh.finalize()
     num_cells = mesh.topology.index_map(3).size_global
     mesh.topology.create_connectivity(2, 3)
     return OctantMesh(
