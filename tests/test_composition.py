@@ -57,7 +57,12 @@ def test_fixed_declared_wall_is_assembled():
 def test_mesh_does_not_depend_on_earlier_scenes():
     """gmsh keeps options between meshes of one session: a refined mesh built after a
     coarse one must be the same as when built first."""
-    refined = scene_from_dict({"mesh": {"size": 0.2, "pole_size": 0.05, "pole_radius": 0.2}})
+    refined = scene_from_dict(
+        {
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"]},
+            "mesh": {"size": 0.1, "pole_size": 0.01, "pole_radius": 0.1},
+        }
+    )
     first = build_octant(refined).num_cells
-    build_octant(scene_from_dict({"mesh": {"size": 0.25}}))
-    assert build_octant(refined).num_cells == first
+    build_octant(scene_from_dict({"mesh": {"size": 0.12}}))  # sets Mesh.MeshSizeMin = 0.12
+    assert build_octant(refined).num_cells == first  # 571 cells; 381 when options leaked
