@@ -23,7 +23,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from sphere_triax import compat
-from sphere_triax.contact import OCTANT_TO_PARTICLE_FORCE, RigidWalls
+from sphere_triax.contact import RigidWalls
 from sphere_triax.material import (
     J2Plasticity,
     NeoHookean,
@@ -363,4 +363,4 @@ class ParticleProblem:
         return out
 
 
-__all__ = ["OCTANT_TO_PARTICLE_FORCE", "ParticleProblem", "petsc_options"]
+__all__ = ["ParticleProblem", "ProblemState", "StepResult", "petsc_options"]
