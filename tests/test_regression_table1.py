@@ -19,14 +19,14 @@ pytestmark = pytest.mark.mpi
 
 # Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
 # in benchmarks/results/table1_presets.md, same machine, same code):
-#   d_fine   = |H_medium - H_paper| / H_paper: the finest preset run so far ("medium",
-#              0.08 mm, steps 0.01) against Table 1 (the paper preset, 0.05 mm, not yet run);
-#   d_coarse = |H_ci - H_medium| / H_medium: the discretisation error of the CI preset;
-#   tolerance = d_fine + d_coarse, rounded up to the next 0.5 %.
-#     (100, 0.3): 1.93 % + 1.79 % = 3.72 % -> 4.0 %
-#     (100, 0.4): 2.57 % + 1.73 % = 4.30 % -> 4.5 %
-#     (200, 0.3): 0.94 % + 1.50 % = 2.44 % -> 2.5 %
-#     (200, 0.4): 3.00 % + 1.40 % = 4.40 % -> 4.5 %
+#   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.05 mm,
+#              steps 0.01, `make paper`) against the paper;
+#   d_coarse = |H_ci - H_paper_preset| / H_paper_preset: the CI preset's discretisation error;
+#   tolerance = d_paper + d_coarse, rounded up to the next 0.5 %.
+#     (100, 0.3): 2.19 % + 1.54 % = 3.73 % -> 4.0 %
+#     (100, 0.4): 3.33 % + 0.92 % = 4.26 % -> 4.5 %
+#     (200, 0.3): 1.84 % + 0.61 % = 2.45 % -> 2.5 %
+#     (200, 0.4): 3.23 % + 1.16 % = 4.40 % -> 4.5 %
 # The CI run is deterministic; the slack above its measured deviation (-3.70, -4.23, -2.44,
 # -4.36 %) is only the rounding: a change that moves H_ci by more than that fails here.
 TOLERANCE = {
