@@ -88,10 +88,6 @@ class NeoHookean:
         """J U'(J) of the volumetric energy U = kappa/2 [(J^2-1)/2 - ln J]."""
         return 0.5 * self.kappa * (J**2 - 1.0)
 
-    def pressure_of_volume_ratio(self, J):
-        """Cauchy pressure p = -tr(sigma)/3 at volume ratio J (works on floats and UFL)."""
-        return -0.5 * self.bulk_modulus * (J**2 - 1.0) / J
-
     def kirchhoff(self, F, G=None):
         """Kirchhoff stress; ``G`` is the plastic metric (None = identity, purely elastic)."""
         J = ufl.det(F)

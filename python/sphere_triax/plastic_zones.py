@@ -62,23 +62,19 @@ class PlasticZones:
             mesh.topology.index_map(0).local_to_global(local.ravel()).reshape(local.shape)
         )
 
-    def yielding_fraction_per_cell(self) -> np.ndarray:
-        vec = fem.assemble_vector(self._yield_form)
-        return vec.array[: self.num_owned] / self._cell_volume
-
-    def plastic_volume_fraction(self) -> float:
-        """Volume fraction of the particle that flowed plastically in the last step."""
-        vec = fem.assemble_vector(self._yield_form)
-        num = self.comm.allreduce(float(np.sum(vec.array[: self.num_owned])), op=MPI.SUM)
-        return num / self.problem.reference_volume
-
-    def coalescence(self) -> dict[str, bool]:
-        """Which plastic zones are connected now: keys like 'x-z' (two walls' patches joined)
-        and 'z-z' (wall z's zone reaches the plane z = 0). Same answer on every rank."""
-        yielding = self.yielding_fraction_per_cell() > 0.5
-        patches = {}
-        for i, form in self._patch_forms.items():
-            patches[i] = fem.assemble_vector(form).array[: self.num_owned] > 0
+    def measure(self) -> tuple[float, dict[str, bool]]:
+        """(plastic volume fraction of the last sub-step, coalescence flags) from one
+        assembly of the yielding indicator. The fraction is the volume that flowed over the
+        particle's volume; the flags say which zones are connected ('x-z': two walls'
+        patches joined; 'z-z': wall z's zone reaches the plane z = 0). Same on every rank."""
+        cell_yield = fem.assemble_vector(self._yield_form).array[: self.num_owned]
+        total = self.comm.allreduce(float(np.sum(cell_yield)), op=MPI.SUM)
+        fraction = total / self.problem.reference_volume
+        yielding = cell_yield / self._cell_volume > 0.5
+        patches = {
+            i: fem.assemble_vector(form).array[: self.num_owned] > 0
+            for i, form in self._patch_forms.items()
+        }
         sel = np.flatnonzero(yielding)
         payload = (
             self._cell_vertices[sel],
@@ -89,7 +85,7 @@ class PlasticZones:
         result = None
         if self.comm.rank == 0:
             result = _connected_pairs(gathered, self.problem.walls.axes)
-        return self.comm.bcast(result, root=0)
+        return fraction, self.comm.bcast(result, root=0)
 
 
 def _connected_pairs(gathered, axes) -> dict[str, bool]:

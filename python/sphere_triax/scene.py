@@ -360,14 +360,6 @@ def load_scene(path: str | Path) -> Scene:
     return scene_from_dict(data)
 
 
-def with_overrides(scene: Scene, **sections: dict[str, Any]) -> Scene:
-    """A copy of ``scene`` with some keys replaced, validated like a file (for tests, studies)."""
-    data = scene_to_dict(scene)
-    for name, values in sections.items():
-        data.setdefault(name, {}).update(values)
-    return scene_from_dict(data)
-
-
 def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:
     """The resolved scene as plain TOML-able data (None values are left out)."""
     out: dict[str, dict[str, Any]] = {}

@@ -54,6 +54,7 @@ class RunOutcome:
 
 def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
     force = problem.wall_forces()
+    plastic_fraction, coalesced = zones.measure() if zones else (0.0, {})
     return StepRecord(
         step=step,
         time=problem.time,
@@ -67,8 +68,8 @@ def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int,
         mean_penetration=problem.mean_penetration(force),
         wall_time=_time.perf_counter() - t0,
         free_surface_fraction=problem.free_surface_fraction(),
-        plastic_volume_fraction=zones.plastic_volume_fraction() if zones else 0.0,
-        coalesced=zones.coalescence() if zones else {},
+        plastic_volume_fraction=plastic_fraction,
+        coalesced=coalesced,
     )
 
 
