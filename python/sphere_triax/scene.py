@@ -135,6 +135,9 @@ class Solver:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
     # 0.005 differ by ~1 %, benchmarks/results/plastic_convergence.md).
     max_strain_increment: float = 0.01
+    # Trial-and-return sub-increments of the constitutive update within one load step, along
+    # F interpolated from the step's start (1 = plain backward-Euler radial return).
+    constitutive_substeps: int = 1
     petsc_options: dict[str, str] = field(default_factory=dict)
 
 
@@ -330,6 +333,8 @@ def _validate(scene: Scene) -> None:
         _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
     if not 0 < s.max_strain_increment <= 1:
         _fail("solver.max_strain_increment", f"must be in (0, 1], got {s.max_strain_increment}")
+    if not 1 <= s.constitutive_substeps <= 16:
+        _fail("solver.constitutive_substeps", f"must be in [1, 16], got {s.constitutive_substeps}")
     if s.max_cutbacks < 0:
         _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
     if o.field_interval < 0:

@@ -13,6 +13,7 @@ Units: mm, N, MPa, s.
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 
 import basix.ufl
@@ -124,9 +125,10 @@ class ParticleProblem:
             symbols["sy"] = fem.Constant(mesh, float(scene.material.yield_stress))
         self.material: NeoHookean | J2Plasticity = material_from_scene(scene, symbols)
         self.history: dict[str, fem.Function] = {}
+        self.u_start: fem.Function | None = None  # last converged u, for sub-increments
         if isinstance(self.material, J2Plasticity):
             self._make_history(mesh)
-            tau = self.material.kirchhoff(F, self.history["plastic_metric"])
+            tau = self.material.kirchhoff(F, self._return_start_metric)
         else:
             tau = self.material.kirchhoff(F)
         self.kirchhoff = tau
@@ -160,6 +162,9 @@ class ParticleProblem:
         )
         self._dof_coords = self.V.tabulate_dof_coordinates()
         self.time = 0.0
+        #: seconds spent in: residual and Jacobian assembly, SNES solves (assembly + linear
+        #: solves + line search), history updates; the linear solve is snes - the assemblies
+        self.timings = dict.fromkeys(("residual", "jacobian", "snes", "history"), 0.0)
         self.options = petsc_options(scene, extra_options)
         self._make_snes()
 
@@ -180,13 +185,20 @@ class ParticleProblem:
         self.history = {"plastic_metric": G, "equivalent_plastic_strain": ep, "yielding": yielding}
         points = compat.quadrature_points(Qt)
         F = ufl.Identity(3) + ufl.grad(self.u)
+        substeps = self.scene.solver.constitutive_substeps
+        G_last, dep = G, 0.0
+        if substeps > 1:
+            self.u_start = fem.Function(self.V, name="displacement_at_step_start")
+            F_start = ufl.Identity(3) + ufl.grad(self.u_start)
+            G_last, dep = self.material.substep_metric(F_start, F, G, substeps)
+        self._return_start_metric = G_last
         self._history_next = {k: fem.Function(f.function_space) for k, f in self.history.items()}
         self._history_updates = {
-            "plastic_metric": fem.Expression(self.material.updated_metric(F, G), points),
+            "plastic_metric": fem.Expression(self.material.updated_metric(F, G_last), points),
             "equivalent_plastic_strain": fem.Expression(
-                ep + self.material.plastic_strain_increment(F, G), points
+                ep + dep + self.material.plastic_strain_increment(F, G_last), points
             ),
-            "yielding": fem.Expression(self.material.yielding(F, G), points),
+            "yielding": fem.Expression(self.material.yielding(F, G_last), points),
         }
 
     def _symmetry_conditions(self):
@@ -244,6 +256,7 @@ class ParticleProblem:
         self.u.x.scatter_forward()
 
     def _assemble_residual(self, _snes, x, b) -> None:
+        t0 = time.perf_counter()
         self._set_u(x)
         with b.localForm() as b_local:
             b_local.set(0.0)
@@ -254,12 +267,15 @@ class ParticleProblem:
         # every cell on the planes at every residual evaluation for nothing.
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fem.petsc.set_bc(b, self.bcs, x, -1.0)
+        self.timings["residual"] += time.perf_counter() - t0
 
     def _assemble_jacobian(self, _snes, x, A, _P) -> None:
+        t0 = time.perf_counter()
         self._set_u(x)
         A.zeroEntries()
         fem.petsc.assemble_matrix(A, self.jacobian, self.bcs)
         A.assemble()
+        self.timings["jacobian"] += time.perf_counter() - t0
 
     # -- stepping -----------------------------------------------------------------------
     def set_time(self, t: float) -> None:
@@ -275,7 +291,9 @@ class ParticleProblem:
         (the caller restores a checkpoint)."""
         self._residual_norms.clear()
         self.u.x.petsc_vec.copy(self.x)
+        t0 = time.perf_counter()
         self.snes.solve(None, self.x)
+        self.timings["snes"] += time.perf_counter() - t0
         self._set_u(self.x)
         reason = self.snes.getConvergedReason()
         norms = list(self._residual_norms)
@@ -285,11 +303,15 @@ class ParticleProblem:
 
     def commit(self) -> None:
         """Advance the history to the converged state (no-op for elastic scenes)."""
+        t0 = time.perf_counter()
         for name, expr in self._history_updates.items() if self.history else ():
             self._history_next[name].interpolate(expr)
         for name, f in self.history.items():
             f.x.array[:] = self._history_next[name].x.array
             f.x.scatter_forward()
+        if self.u_start is not None:
+            self.u_start.x.array[:] = self.u.x.array
+        self.timings["history"] += time.perf_counter() - t0
 
     def checkpoint(self) -> ProblemState:
         arrays = {"displacement": self.u.x.array.copy()}
@@ -309,6 +331,8 @@ class ParticleProblem:
         self.u.x.array[:] = state.arrays["displacement"]
         for k, f in self.history.items():
             f.x.array[:] = state.arrays[k]
+        if self.u_start is not None:
+            self.u_start.x.array[:] = state.arrays["displacement"]
         self.set_time(state.time)
 
     # -- measurements -------------------------------------------------------------------

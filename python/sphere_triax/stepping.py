@@ -1,15 +1,20 @@
-"""Quasi-static load stepping with cutback and growth.
+"""Quasi-static load stepping with cutback and recovery.
 
 The run must land exactly on the reported strains, survive hard steps and never advance a
-failed one. Each attempt starts from a checkpoint of the whole problem state; a diverged
-Newton solve restores it (displacement and every history field) and halves the step. After
-an easy step (few Newton iterations) the step grows again, up to the reporting interval. A
-step that cannot be cut further stops the run cleanly, with every converged step kept.
+failed one. Each reported interval is split into equal sub-steps no larger than
+``solver.max_strain_increment`` (so a run at half the increment refines every sub-step of
+the other exactly, which Richardson extrapolation needs). Each attempt starts from a
+checkpoint of the whole problem state; a diverged Newton solve restores it and halves the
+sub-step. After a converged sub-step the step doubles back towards the nominal one unless
+Newton needed more than half its iterations, so one hard sub-step does not slow the rest of
+the run. A sub-step below ``nominal / 2**max_cutbacks`` (the floor) stops the run cleanly,
+with every converged step kept: no crawl.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,8 +26,7 @@ from sphere_triax.solver import ParticleProblem
 
 log = logging.getLogger("sphere_triax")
 
-EASY_ITERATIONS = 5  # Newton iterations at or below which the next step may grow
-GROWTH = 1.5
+GROWTH = 2.0  # back towards the nominal sub-step after a converged one
 
 
 @dataclass
@@ -94,15 +98,18 @@ def run_loading(
     t = 0.0
     previous_target = 0.0
     dt_max = scene.solver.max_strain_increment * scene.time_scale()
-    dt = min(targets[0], dt_max)
     max_cutbacks = scene.solver.max_cutbacks
+    hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
     previous = None  # the converged state before the current one, for the predictor
+    dt = None
     for k, (target, strain) in enumerate(zip(targets, strains, strict=True), start=1):
         if k > 1 and segments[k - 1] != segments[k - 2]:
             previous = None  # the walls reverse: do not extrapolate across the turn
-        interval = min(target - previous_target, dt_max)
-        dt = min(dt, interval)
-        its_total = substeps = cutbacks = in_row = 0
+        interval = target - previous_target
+        nominal = interval / max(1, math.ceil(interval / dt_max - 1e-9))
+        floor = nominal / 2**max_cutbacks
+        dt = nominal if dt is None else min(max(dt, floor), nominal)
+        its_total = substeps = cutbacks = 0
         while target - t > 1e-12 * targets[-1]:
             dt_try = min(dt, target - t)
             # Do not leave a sliver smaller than a tenth of the step before the target.
@@ -119,7 +126,6 @@ def run_loading(
                 t += dt_try
                 its_total += result.iterations
                 substeps += 1
-                in_row = 0
                 log.info(
                     "step %d strain %.6f: converged (reason %d) in %d Newton iterations",
                     k,
@@ -127,14 +133,10 @@ def run_loading(
                     result.reason,
                     result.iterations,
                 )
-                if result.iterations <= EASY_ITERATIONS:
-                    dt = min(GROWTH * dt_try, interval)
-                else:
-                    dt = dt_try
+                dt = dt_try if result.iterations > hard else min(GROWTH * dt_try, nominal)
                 continue
             problem.restore(state)
             cutbacks += 1
-            in_row += 1
             log.info(
                 "step %d strain %.6f: diverged (reason %d) after %d iterations; cutback %d",
                 k,
@@ -143,14 +145,16 @@ def run_loading(
                 result.iterations,
                 cutbacks,
             )
-            if in_row > max_cutbacks:
+            dt = 0.5 * dt_try
+            if dt < floor * (1 - 1e-9):
                 strain_now = scene.loading.strain_at(t / scene.time_scale())
                 outcome.message = (
                     f"stopped at strain {strain_now:.6g} (target {strain:.6g}): Newton did not "
-                    f"converge (PETSc reason {result.reason}) after {max_cutbacks} cutbacks"
+                    f"converge (PETSc reason {result.reason}) at a sub-step of "
+                    f"{dt_try / scene.time_scale():.3g} strain, the floor of {max_cutbacks} "
+                    "halvings of the nominal one"
                 )
                 return outcome
-            dt = 0.5 * dt_try
         previous_target = target
         outcome.records.append(measure(problem, zones, k, its_total, substeps, cutbacks, t0))
         if on_record:
