@@ -32,6 +32,8 @@ CSV_COLUMNS = (
     "step", "time", "d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "newton_its",
     "volume_ratio", "free_surface_fraction", "plastic_volume_fraction",
 )  # fmt: skip
+#: With solver.richardson: extrapolated forces and the estimated error of F (est - F).
+ESTIMATE_COLUMNS = ("F_x_est", "F_y_est", "F_z_est", "F_x_err", "F_y_err", "F_z_err")
 #: Further per-step quantities, in curves.h5 only (plus coalesced_<a>-<b> flags).
 EXTRA_COLUMNS = ("substeps", "cutbacks", "max_penetration", "mean_penetration", "wall_time")
 
@@ -69,6 +71,10 @@ def records_to_columns(records) -> dict[str, np.ndarray]:
     for i, a in enumerate("xyz"):
         cols[f"d_{a}"] = np.array([r.displacement[i] for r in records])
         cols[f"F_{a}"] = np.array([r.force[i] for r in records])
+    if records[-1].force_estimate is not None:
+        for i, a in enumerate("xyz"):
+            cols[f"F_{a}_est"] = np.array([r.force_estimate[i] for r in records])
+            cols[f"F_{a}_err"] = np.array([r.force_error[i] for r in records])
     return cols
 
 
@@ -142,9 +148,10 @@ class RunWriter:
         if not self.rank0:
             return
         cols = records_to_columns(records)
-        lines = [",".join(CSV_COLUMNS)]
+        columns = CSV_COLUMNS + tuple(c for c in ESTIMATE_COLUMNS if c in cols)
+        lines = [",".join(columns)]
         for k in range(len(records)):
-            row = [cols[c][k] for c in CSV_COLUMNS]
+            row = [cols[c][k] for c in columns]
             lines.append(
                 ",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row)
             )

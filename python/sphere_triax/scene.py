@@ -138,6 +138,8 @@ class Solver:
     # Trial-and-return sub-increments of the constitutive update within one load step, along
     # F interpolated from the step's start (1 = plain backward-Euler radial return).
     constitutive_substeps: int = 1
+    # Run twice (sub-steps 2h, then h) and extrapolate the forces: F_x_est, F_x_err columns.
+    richardson: bool = False
     petsc_options: dict[str, str] = field(default_factory=dict)
 
 
@@ -226,6 +228,10 @@ def _coerce(key: str, annotation: str, value: Any) -> Any:
         return _integer(key, value)
     if annotation == "str":
         return _string(key, value)
+    if annotation == "bool":
+        if not isinstance(value, bool):
+            _fail(key, f"must be true or false, got {type(value).__name__} {value!r}")
+        return value
     if annotation.startswith("tuple[float"):
         if not isinstance(value, list):
             _fail(key, f"must be a list of numbers, got {type(value).__name__}")

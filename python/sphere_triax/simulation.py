@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
 
+import numpy as np
 from mpi4py import MPI
 
 from sphere_triax.mesh import build_octant
@@ -23,7 +25,39 @@ def simulate(
     comm: MPI.Comm = MPI.COMM_WORLD,
     extra_options: dict[str, str] | None = None,
 ) -> tuple[RunOutcome, ParticleProblem]:
-    """Run ``scene``; with ``out_dir`` write its result folder as the steps converge."""
+    """Run ``scene``; with ``out_dir`` write its result folder as the steps converge.
+
+    With ``solver.richardson`` the scene is first run at twice its sub-step (no output),
+    then at its sub-step, each sub-step of the first halved exactly; every record of the
+    second carries the extrapolation 2 F(h) - F(2h) (the load-step error is first order,
+    benchmarks/results/step_accuracy.md) and its difference to the raw force."""
+    coarse = None
+    if scene.solver.richardson:
+        solver = dataclasses.replace(
+            scene.solver,
+            richardson=False,
+            max_strain_increment=2 * scene.solver.max_strain_increment,
+        )
+        coarse_scene = dataclasses.replace(scene, solver=solver)
+        log.info("Richardson: the run at twice the sub-step first")
+        coarse, _ = _simulate(coarse_scene, None, comm, extra_options, refine=1)
+        scene = dataclasses.replace(scene, solver=dataclasses.replace(solver, richardson=True))
+        return _simulate(scene, out_dir, comm, extra_options, refine=2, coarse=coarse)
+    return _simulate(scene, out_dir, comm, extra_options)
+
+
+def _attach_estimate(record, coarse: RunOutcome | None) -> None:
+    if coarse is None:
+        return
+    if record.step < len(coarse.records):
+        other = coarse.records[record.step]
+        record.force_estimate = 2.0 * record.force - other.force
+    else:  # the coarse run stopped before this strain
+        record.force_estimate = np.full(3, np.nan)
+    record.force_error = record.force_estimate - record.force
+
+
+def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None):
     t0 = time.perf_counter()
     octant = build_octant(scene, comm)
     problem = ParticleProblem(scene, octant, extra_options)
@@ -38,12 +72,13 @@ def simulate(
     writer = RunWriter(out_dir, scene, problem, comm) if out_dir is not None else None
 
     def on_record(record, outcome):
+        _attach_estimate(record, coarse)
         if writer is None:
             return
         writer.write_fields(record.step, record.time)
         writer.write_curves(outcome.records, "running", time.perf_counter() - t0)
 
-    outcome = run_loading(problem, on_record)
+    outcome = run_loading(problem, on_record, refine=refine)
     if writer is not None:
         last = outcome.records[-1]
         writer.write_fields(last.step, last.time, last=True)

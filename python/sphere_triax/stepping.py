@@ -47,6 +47,10 @@ class StepRecord:
     free_surface_fraction: float
     plastic_volume_fraction: float  # volume fraction that flowed in the last sub-step
     coalesced: dict[str, bool]  # connected plastic zones, see plastic_zones.py
+    # Richardson (solver.richardson): extrapolated forces and the estimated error of
+    # ``force`` (force_estimate - force); None for a plain run
+    force_estimate: np.ndarray | None = None
+    force_error: np.ndarray | None = None
 
 
 @dataclass
@@ -80,8 +84,13 @@ def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int,
 def run_loading(
     problem: ParticleProblem,
     on_record: Callable[[StepRecord, RunOutcome], None] | None = None,
+    refine: int = 1,
 ) -> RunOutcome:
-    """Drive the walls through the scene's reported strains; returns every converged record."""
+    """Drive the walls through the scene's reported strains; returns every converged record.
+
+    Each reported interval gets ``refine * ceil(interval / max_strain_increment)`` equal
+    sub-steps, so a run with ``refine = 2`` halves every sub-step of the run with
+    ``refine = 1`` exactly (the pair Richardson extrapolation needs)."""
     scene = problem.scene
     report = scene.report_times()
     targets = [t for t, _, _ in report]
@@ -106,7 +115,7 @@ def run_loading(
         if k > 1 and segments[k - 1] != segments[k - 2]:
             previous = None  # the walls reverse: do not extrapolate across the turn
         interval = target - previous_target
-        nominal = interval / max(1, math.ceil(interval / dt_max - 1e-9))
+        nominal = interval / (refine * max(1, math.ceil(interval / dt_max - 1e-9)))
         floor = nominal / 2**max_cutbacks
         dt = nominal if dt is None else min(max(dt, floor), nominal)
         its_total = substeps = cutbacks = 0

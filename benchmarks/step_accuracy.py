@@ -1,0 +1,121 @@
+"""What load-step accuracy costs: plain runs, sub-incremented returns and Richardson
+extrapolation, for 1:1:1 and uniaxial loading (nu 0.3, sy 100 MPa) to strain 0.15.
+
+    .venv/bin/python benchmarks/step_accuracy.py [SIZE POLE_SIZE]     (default 0.08 0.02)
+
+Reference: Richardson extrapolation of the two finest plain runs (120 and 240 steps), after
+the observed order from 60/120/240 steps is printed (it should be near 1 for the
+extrapolation to hold). Every method is measured in the same process, forms compiled by a
+warm-up first, so the wall times exclude JIT compilation. Appends a markdown table to
+benchmarks/results/step_accuracy.md with the machine, the command and the date.
+"""
+
+from __future__ import annotations
+
+import datetime
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.simulation import simulate
+
+RESULTS = Path(__file__).parent / "results" / "step_accuracy.md"
+FINAL = 0.15
+CHECK = (0.05, 0.10, 0.15)
+LOADINGS = {
+    "1:1:1": {"rates": [1.0, 1.0, 1.0]},
+    "uniaxial": {"rates": [0.0, 0.0, 1.0], "walls": ["z"]},
+}
+#: name -> (sub-steps to 0.15, solver keys)
+METHODS = {
+    "plain 20": (20, {}),
+    "plain 40": (40, {}),
+    "plain 80": (80, {}),
+    "substeps 4, 20": (20, {"constitutive_substeps": 4}),
+    "substeps 4, 40": (40, {"constitutive_substeps": 4}),
+    "richardson 10+20": (20, {"richardson": True}),
+    "richardson 20+40": (40, {"richardson": True}),
+}
+REFERENCE = (60, 120, 240)
+
+
+def scene(loading, steps, size, pole, solver):
+    return scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.3},
+            "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
+            "mesh": {"size": size, "pole_size": pole},
+            "solver": {"max_strain_increment": FINAL / steps, **solver},
+            "output": {"field_interval": 0},
+        }
+    )
+
+
+def measure(loading, steps, size, pole, solver):
+    axis = 0 if loading == "1:1:1" else 2
+    t0 = time.perf_counter()
+    outcome, problem = simulate(scene(loading, steps, size, pole, solver))
+    wall = time.perf_counter() - t0
+    recs = outcome.records[1:]
+    raw = np.array([r.force[axis] for r in recs])
+    est = (
+        raw if recs[-1].force_estimate is None else np.array([r.force_estimate[axis] for r in recs])
+    )
+    its = sum(r.newton_iterations for r in outcome.records)
+    return {"F": est, "raw": raw, "its": its, "wall": wall, "done": outcome.completed,
+            "cutbacks": sum(r.cutbacks for r in outcome.records),
+            "timings": dict(problem.timings)}  # fmt: skip
+
+
+def main():
+    size, pole = (float(sys.argv[1]), float(sys.argv[2])) if len(sys.argv) > 2 else (0.08, 0.02)
+    date = datetime.date.today().isoformat()
+    cmd = "python benchmarks/step_accuracy.py " + " ".join(sys.argv[1:])
+    lines = [
+        f"\n## mesh {size} mm, pole {pole} mm ({date}, {platform.node()} "
+        f"{platform.machine()}, 1 MPI process: `{cmd}`)\n",
+    ]
+    for K in (1, 4):  # warm-up: compile both forms
+        simulate(scene("uniaxial", 2, size, pole, {"constitutive_substeps": K}))
+    for loading in LOADINGS:
+        ref_runs = [measure(loading, n, size, pole, {}) for n in REFERENCE]
+        f60, f120, f240 = (r["F"] for r in ref_runs)
+        order = np.log2((f120 - f60) / (f240 - f120))
+        reference = 2 * f240 - f120
+        lines.append(
+            f"\n{loading}: reference (2 F240 - F120) = "
+            + " / ".join(f"{v:.3f}" for v in reference)
+            + " N at strain "
+            + " / ".join(str(c) for c in CHECK)
+            + "; observed order from 60/120/240 steps: "
+            + " / ".join(f"{p:.2f}" for p in order)
+            + f"; those three runs: {sum(r['wall'] for r in ref_runs):.0f} s\n\n"
+        )
+        lines.append(
+            "| method | error at " + " / ".join(str(c) for c in CHECK)
+            + " | Newton its | cutbacks | wall s | assembly s (J + F) | solve s |\n"
+            "|---|---|---|---|---|---|---|\n"
+        )  # fmt: skip
+        for name, (steps, solver) in METHODS.items():
+            r = measure(loading, steps, size, pole, solver)
+            err = 100 * (r["F"] - reference) / reference
+            t = r["timings"]
+            assembly = t["jacobian"] + t["residual"]
+            lines.append(
+                f"| {name} | " + " / ".join(f"{e:+.2f} %" for e in err)
+                + f" | {r['its']} | {r['cutbacks']} | {r['wall']:.1f} | {assembly:.1f} |"
+                f" {t['snes'] - assembly:.1f} |\n"
+            )  # fmt: skip
+            print(lines[-1], end="", flush=True)
+    with RESULTS.open("a") as f:
+        f.writelines(lines)
+    print("".join(lines))
+
+
+if __name__ == "__main__":
+    main()

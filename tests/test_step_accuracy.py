@@ -1,0 +1,111 @@
+"""Load-step accuracy on a coarse mesh: the observed order of the plain run, of the
+sub-incremented return and of Richardson extrapolation, and the step control's recovery.
+
+The reference numbers are the runs themselves at other step sizes (an observed order needs
+nothing else); the claims tested are the orders and ratios the methods promise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.simulation import simulate
+
+STRAIN = 0.06  # uniaxial, one wall, well into the plastic stage (yield ~0.001)
+
+
+def uniaxial(steps: int, **solver):
+    return scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.3},
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": STRAIN,
+                        "steps": 3},
+            "mesh": {"size": 0.15, "pole_size": 0.05},
+            "solver": {"max_strain_increment": STRAIN / steps, **solver},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+
+
+def force(scene, estimate=False):
+    outcome, _ = simulate(scene)
+    assert outcome.completed
+    r = outcome.records[-1]
+    return (r.force_estimate if estimate else r.force)[2], outcome
+
+
+@pytest.fixture(scope="module")
+def plain():
+    return {n: force(uniaxial(n))[0] for n in (3, 6, 12, 24)}
+
+
+def test_plain_load_step_error_converges_at_first_order_at_best(plain):
+    """Forces rise as the step halves (larger steps give lower forces) and the observed
+    order p = log2(d_k / d_k+1) of successive differences is positive and at most 1.5 for
+    each pair: the step error converges, and backward-Euler return maps are first order
+    at best (perfect plasticity's sharp yield and contact onset can lower it)."""
+    d = np.diff([plain[n] for n in (3, 6, 12, 24)])
+    assert np.all(d > 0)
+    orders = np.log2(d[:-1] / d[1:])
+    assert np.all(orders > 0) and np.all(orders <= 1.5)
+
+
+def test_richardson_pair_and_columns(plain):
+    """richardson = true at 6 steps runs 3 then 6 steps: the raw force is the plain 6-step
+    force, the estimate is 2 F6 - F3 and the error column is estimate - raw. Against the
+    extrapolation of the finest pair (12, 24) the estimate is at least 3 times closer than
+    the raw force (a first-order error removed)."""
+    est, outcome = force(uniaxial(6, richardson=True), estimate=True)
+    r = outcome.records[-1]
+    assert r.force[2] == pytest.approx(plain[6], rel=1e-10)
+    assert est == pytest.approx(2 * plain[6] - plain[3], rel=1e-10)
+    assert r.force_error[2] == pytest.approx(est - r.force[2], rel=1e-12)
+    reference = 2 * plain[24] - plain[12]
+    assert abs(est - reference) < abs(r.force[2] - reference) / 3
+
+
+def test_substeps_reduce_the_step_error(plain):
+    """Four trial-and-return sub-increments at 3 steps land nearer the converged force than
+    the plain 3-step run (they divide the first-order constant, they do not remove it)."""
+    reference = 2 * plain[24] - plain[12]
+    sub4 = force(uniaxial(3, constitutive_substeps=4))[0]
+    assert abs(sub4 - reference) < abs(plain[3] - reference)
+
+
+def test_elastic_scene_has_no_load_step_error():
+    """Hyperelasticity is path-independent: Richardson's error column vanishes (up to the
+    Newton tolerance), whatever the sub-step."""
+    scene = scene_from_dict(
+        {
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.004,
+                        "steps": 2},
+            "mesh": {"size": 0.15, "pole_size": 0.05},
+            "solver": {"max_strain_increment": 0.002, "richardson": True},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+    outcome, _ = simulate(scene)
+    r = outcome.records[-1]
+    assert r.force[2] > 1.0
+    assert np.all(np.abs(r.force_error) <= 1e-8 * r.force[2] + 1e-12)
+
+
+def test_step_floor_stops_a_crawl():
+    """With Newton unable to converge (one iteration), the step is halved max_cutbacks times
+    and the run stops at the floor with its reason, instead of crawling on."""
+    scene = scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0},
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.02,
+                        "steps": 2},
+            "mesh": {"size": 0.15, "pole_size": 0.05},
+            "solver": {"max_newton_iterations": 1, "max_cutbacks": 3},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+    outcome, problem = simulate(scene)
+    assert not outcome.completed
+    assert "floor of 3 halvings" in outcome.message
+    assert len(outcome.records) == 1  # only the undeformed state
+    assert problem.snes.getConvergedReason() < 0
