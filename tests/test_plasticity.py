@@ -40,7 +40,10 @@ def test_newton_converges_quadratically_in_a_plastic_step():
     result = p.solve()
     assert result.converged
     r = np.array(result.residual_norms)
-    tail = r[-3:]
+    # Below ~1e3 eps r_0 the residual is round-off (assembly of O(r_0) terms), where no
+    # quadratic rate can show: judge the rate on the iterates above that floor.
+    above = r[r > 1e3 * np.finfo(float).eps * r[0]]
+    tail = above[-3:]
     assert np.all(tail[1:] / tail[:-1] ** 2 < 10.0), r
     assert tail[-1] / tail[-2] < 1e-3, r
 

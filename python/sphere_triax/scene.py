@@ -129,7 +129,7 @@ class Solver:
     max_newton_iterations: int = 25
     rtol: float = 1e-10
     atol: float = 1e-9  # N, nodal residual of the octant
-    line_search: str = "bt"
+    line_search: str = "l2"  # fewer Newton iterations than bt, same forces (issue 8 note)
     max_cutbacks: int = 8  # halvings of a load step before the run stops
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
