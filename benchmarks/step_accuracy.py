@@ -1,10 +1,11 @@
 """What load-step accuracy costs: plain runs, sub-incremented returns and Richardson
 extrapolation, for 1:1:1 and uniaxial loading (nu 0.3, sy 100 MPa) to strain 0.15.
 
-    .venv/bin/python benchmarks/step_accuracy.py [SIZE POLE_SIZE]     (default 0.08 0.02)
+    .venv/bin/python benchmarks/step_accuracy.py [SIZE POLE_SIZE [LOADING...]]
+    (default 0.08 0.02 1:1:1 uniaxial)
 
-Reference: Richardson extrapolation of the two finest plain runs (120 and 240 steps), after
-the observed order from 60/120/240 steps is printed (it should be near 1 for the
+Reference: Richardson extrapolation of the two finest plain runs (80 and 160 steps), after
+the observed order from 40/80/160 steps is printed (it should be near 1 for the
 extrapolation to hold). Every method is measured in the same process, forms compiled by a
 warm-up first, so the wall times exclude JIT compilation. Appends a markdown table to
 benchmarks/results/step_accuracy.md with the machine, the command and the date.
@@ -34,14 +35,12 @@ LOADINGS = {
 #: name -> (sub-steps to 0.15, solver keys)
 METHODS = {
     "plain 20": (20, {}),
-    "plain 40": (40, {}),
-    "plain 80": (80, {}),
     "substeps 4, 20": (20, {"constitutive_substeps": 4}),
     "substeps 4, 40": (40, {"constitutive_substeps": 4}),
     "richardson 10+20": (20, {"richardson": True}),
     "richardson 20+40": (40, {"richardson": True}),
 }
-REFERENCE = (60, 120, 240)
+REFERENCE = (40, 80, 160)
 
 
 def scene(loading, steps, size, pole, solver):
@@ -74,6 +73,7 @@ def measure(loading, steps, size, pole, solver):
 
 def main():
     size, pole = (float(sys.argv[1]), float(sys.argv[2])) if len(sys.argv) > 2 else (0.08, 0.02)
+    loadings = sys.argv[3:] or list(LOADINGS)
     date = datetime.date.today().isoformat()
     cmd = "python benchmarks/step_accuracy.py " + " ".join(sys.argv[1:])
     lines = [
@@ -82,39 +82,49 @@ def main():
     ]
     for K in (1, 4):  # warm-up: compile both forms
         simulate(scene("uniaxial", 2, size, pole, {"constitutive_substeps": K}))
-    for loading in LOADINGS:
+    out = RESULTS.open("a")
+
+    def emit(text):
+        lines.append(text)
+        out.write(text)
+        out.flush()
+        print(text, end="", flush=True)
+
+    emit(lines.pop())
+    for loading in loadings:
         ref_runs = [measure(loading, n, size, pole, {}) for n in REFERENCE]
-        f60, f120, f240 = (r["F"] for r in ref_runs)
-        order = np.log2((f120 - f60) / (f240 - f120))
-        reference = 2 * f240 - f120
-        lines.append(
-            f"\n{loading}: reference (2 F240 - F120) = "
+        f1, f2, f4 = (r["F"] for r in ref_runs)
+        order = np.log2((f2 - f1) / (f4 - f2))
+        reference = 2 * f4 - f2
+        emit(
+            f"\n{loading}: reference (2 F160 - F80) = "
             + " / ".join(f"{v:.3f}" for v in reference)
             + " N at strain "
             + " / ".join(str(c) for c in CHECK)
-            + "; observed order from 60/120/240 steps: "
+            + "; observed order from 40/80/160 steps: "
             + " / ".join(f"{p:.2f}" for p in order)
             + f"; those three runs: {sum(r['wall'] for r in ref_runs):.0f} s\n\n"
         )
-        lines.append(
+        emit(
             "| method | error at " + " / ".join(str(c) for c in CHECK)
             + " | Newton its | cutbacks | wall s | assembly s (J + F) | solve s |\n"
             "|---|---|---|---|---|---|---|\n"
         )  # fmt: skip
-        for name, (steps, solver) in METHODS.items():
-            r = measure(loading, steps, size, pole, solver)
+        runs = [(f"plain {n}", r) for n, r in zip(REFERENCE, ref_runs, strict=True)]
+        runs += [(name, None) for name in METHODS]
+        for name, r in runs:
+            if r is None:
+                steps, solver = METHODS[name]
+                r = measure(loading, steps, size, pole, solver)
             err = 100 * (r["F"] - reference) / reference
             t = r["timings"]
             assembly = t["jacobian"] + t["residual"]
-            lines.append(
+            emit(
                 f"| {name} | " + " / ".join(f"{e:+.2f} %" for e in err)
                 + f" | {r['its']} | {r['cutbacks']} | {r['wall']:.1f} | {assembly:.1f} |"
                 f" {t['snes'] - assembly:.1f} |\n"
             )  # fmt: skip
-            print(lines[-1], end="", flush=True)
-    with RESULTS.open("a") as f:
-        f.writelines(lines)
-    print("".join(lines))
+    out.close()
 
 
 if __name__ == "__main__":
