@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from sphere_triax import __version__
-from sphere_triax.files import atomic_write_text
+from sphere_triax.files import atomic_write_text, umask_mode
 from sphere_triax.scene import AXES, load_scene
 
 from .hardness_fit import (
@@ -901,6 +901,7 @@ def plot_fig3(
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out_png.parent, prefix=f".{out_png.name}.", suffix=".png")
+    os.fchmod(fd, umask_mode())  # mkstemp makes 0600 files
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=150)
