@@ -35,7 +35,9 @@ def test_newton_converges_quadratically_in_a_plastic_step():
         p.set_time(strain * 0.5)
         assert p.solve().converged
         p.commit()
-    assert p.history["yielding"].x.array.max() == 1.0  # the next step starts plastic
+    # the next step starts plastic (somewhere: reduced over the ranks)
+    yielding = float(p.history["yielding"].x.array.max(initial=0.0))
+    assert p.comm.allreduce(yielding, op=MPI.MAX) == 1.0
     p.set_time(0.04 * 0.5)
     result = p.solve()
     assert result.converged
@@ -59,7 +61,8 @@ def test_plastic_flow_keeps_det_be_one(triaxial_plastic):
     G = p.history["plastic_metric"].x.array.reshape(-1, 3, 3)
     assert p.comm.allreduce(float(p.history["equivalent_plastic_strain"].x.array.max()),
                             op=MPI.MAX) > 0.01  # fmt: skip
-    assert np.abs(np.linalg.det(G) - 1.0).max() < 1e-12
+    error = float(np.abs(np.linalg.det(G) - 1.0).max(initial=0.0))
+    assert p.comm.allreduce(error, op=MPI.MAX) < 1e-12
 
 
 def test_volume_change_is_what_the_pressure_predicts(triaxial_plastic):

@@ -7,6 +7,11 @@ import tempfile
 from pathlib import Path
 
 
+class OutputError(RuntimeError):
+    """A result file could not be written (disk full, permissions, ...). Raised on every
+    rank alike, so a caller may handle it collectively; the message is one line."""
+
+
 def umask_mode(mode: int = 0o666) -> int:
     """``mode`` with the process umask applied: what ``open()`` would have created.
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -24,16 +24,53 @@ from mpi4py import MPI
 
 from sphere_triax import __version__, compat
 from sphere_triax.analysis.stages import stages_report
-from sphere_triax.files import atomic_write_text
+from sphere_triax.files import OutputError, atomic_write_text
+from sphere_triax.run_folder import publish_fields, remove_results
 from sphere_triax.scene import Scene, scene_to_toml
 
-#: The foundation columns, then the particle state (V/V0, free surface, plastic volume).
-CSV_COLUMNS = (
-    "step", "time", "d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "newton_its",
-    "volume_ratio", "free_surface_fraction", "plastic_volume_fraction",
-)  # fmt: skip
-#: Further per-step quantities, in curves.h5 only (plus coalesced_<a>-<b> flags).
-EXTRA_COLUMNS = ("substeps", "cutbacks", "max_penetration", "mean_penetration", "wall_time")
+
+@dataclass(frozen=True)
+class Column:
+    """One column of the curves: curves.h5 holds every column (its ``units`` attribute set),
+    curves.csv those with ``csv``. The README's schema table lists the same (a test keeps
+    them equal): add a column here and there."""
+
+    name: str
+    units: str
+    meaning: str
+    csv: bool = True
+
+
+#: The foundation columns, the particle state (V/V0, free surface, plastic volume), the
+#: strain, then what only curves.h5 holds. ``<a>-<b>`` stands for a pair of walls.
+SCHEMA = (
+    Column("step", "-", "reported step; 0 is the undeformed state"),
+    Column("time", "s", "time on the load path"),
+    *(Column(f"d_{a}", "mm", f"inward displacement of wall {a}") for a in "xyz"),
+    *(Column(f"F_{a}", "N", f"force on wall {a}, full particle (octant x 4)") for a in "xyz"),
+    Column("newton_its", "-", "Newton iterations since the previous row (all sub-steps)"),
+    Column("volume_ratio", "-", "particle volume V / V0"),
+    Column("free_surface_fraction", "-", "curved surface touching no wall / all of it (current)"),
+    Column("plastic_volume_fraction", "-", "volume fraction that flowed in the last sub-step"),
+    Column("strain", "-", "engineering strain d / R0 of the fastest wall"),
+    Column("substeps", "-", "load sub-steps since the previous row", csv=False),
+    Column("cutbacks", "-", "halved load steps since the previous row", csv=False),
+    Column("max_penetration", "mm", "largest wall penetration at the surface nodes", csv=False),
+    Column("mean_penetration", "mm", "force-weighted mean wall penetration", csv=False),
+    Column("wall_time", "s", "elapsed run time at this row", csv=False),
+    Column("coalesced_<a>-<b>", "-", "1 once the plastic zones of walls a and b touch", csv=False),
+)
+CSV_COLUMNS = tuple(c.name for c in SCHEMA if c.csv)
+EXTRA_COLUMNS = tuple(c.name for c in SCHEMA if not c.csv)
+
+
+def column_units(name: str) -> str:
+    """Units of a curves column (``coalesced_x-y`` matches ``coalesced_<a>-<b>``)."""
+    for c in SCHEMA:
+        head, sep, _ = c.name.partition("<")
+        if name == c.name or (sep and name.startswith(head)):
+            return c.units
+    raise KeyError(f"column {name!r} is not in output.SCHEMA")
 
 
 def git_sha() -> str:
@@ -50,7 +87,9 @@ def git_sha() -> str:
         return "unknown"
 
 
-def records_to_columns(records) -> dict[str, np.ndarray]:
+def records_to_columns(records, radius: float, fastest_axis: int) -> dict[str, np.ndarray]:
+    """Every column of :data:`SCHEMA` from the step records (wall ``fastest_axis`` gives
+    the strain)."""
     cols = {
         "step": np.array([r.step for r in records], dtype=np.int64),
         "time": np.array([r.time for r in records]),
@@ -69,6 +108,7 @@ def records_to_columns(records) -> dict[str, np.ndarray]:
     for i, a in enumerate("xyz"):
         cols[f"d_{a}"] = np.array([r.displacement[i] for r in records])
         cols[f"F_{a}"] = np.array([r.force[i] for r in records])
+    cols["strain"] = cols[f"d_{'xyz'[fastest_axis]}"] / radius
     return cols
 
 
@@ -104,8 +144,24 @@ class FieldWriter:
         self._file.close()
 
 
+def _on_rank0(comm: MPI.Comm, write, *args) -> None:
+    """Run ``write`` on rank 0 only and raise its OSError on every rank: the other ranks
+    would otherwise go on into the next collective call and wait there for ever."""
+    error = None
+    if comm.rank == 0:
+        try:
+            write(*args)
+        except OSError as e:
+            where = f"{e.filename}: " if e.filename else ""
+            error = f"{where}{e.strerror or e}"
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        raise OutputError(f"cannot write the results: {error}")
+
+
 class RunWriter:
-    """Writes one run's folder; every method is called on all ranks."""
+    """Writes one run's folder; every method is called on all ranks. Only rank 0 writes the
+    small files; a failed write raises :class:`OutputError` on every rank."""
 
     def __init__(self, out_dir: str | Path, scene: Scene, problem, comm: MPI.Comm):
         self.dir = Path(out_dir)
@@ -123,25 +179,24 @@ class RunWriter:
             "mpi_size": comm.size,
             "petsc_options": json.dumps(problem.options, sort_keys=True),
         }
-        if self.rank0:
-            self.dir.mkdir(parents=True, exist_ok=True)
-            for stale in ("run.json", "stages.json", "curves.csv", "curves.h5"):
-                (self.dir / stale).unlink(missing_ok=True)
-            shutil.rmtree(self.dir / "fields", ignore_errors=True)
-            shutil.rmtree(self.dir / "fields.partial", ignore_errors=True)
-            (self.dir / "fields.partial").mkdir()
-            atomic_write_text(self.dir / "scene.toml", self.meta["scene"])
-        comm.barrier()
+        _on_rank0(comm, self._start)
         self._fields = None
         if scene.output.field_interval > 0:
             path = self.dir / "fields.partial" / "fields.xdmf"
             self._fields = FieldWriter(path, problem, comm)
         self._last_field_step = -1
 
+    def _start(self) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        remove_results(self.dir)  # the tool's files of an earlier run; never the user's
+        (self.dir / "fields.partial").mkdir(exist_ok=True)
+        atomic_write_text(self.dir / "scene.toml", self.meta["scene"])
+
     def write_curves(self, records, status: str, wall_time: float) -> None:
-        if not self.rank0:
-            return
-        cols = records_to_columns(records)
+        _on_rank0(self.comm, self._write_curves, records, status, wall_time)
+
+    def _write_curves(self, records, status: str, wall_time: float) -> None:
+        cols = self._columns(records)
         lines = [",".join(CSV_COLUMNS)]
         for k in range(len(records)):
             row = [cols[c][k] for c in CSV_COLUMNS]
@@ -152,12 +207,16 @@ class RunWriter:
         tmp = self.dir / "curves.h5.tmp"
         with h5py.File(tmp, "w") as f:
             for name, values in cols.items():
-                f.create_dataset(name, data=values)
+                f.create_dataset(name, data=values).attrs["units"] = column_units(name)
             for k, v in self.meta.items():
                 f.attrs[k] = v
             f.attrs["status"] = status
             f.attrs["wall_time"] = wall_time
         os.replace(tmp, self.dir / "curves.h5")
+
+    def _columns(self, records) -> dict[str, np.ndarray]:
+        rates = self.scene.loading.rates
+        return records_to_columns(records, self.scene.particle.radius, rates.index(max(rates)))
 
     def write_fields(self, step: int, time: float, last: bool = False) -> None:
         interval = self.scene.output.field_interval
@@ -173,23 +232,25 @@ class RunWriter:
         self.comm.barrier()
         status = "completed" if outcome.completed else "stopped"
         self.write_curves(outcome.records, status, wall_time)
-        if self.rank0:
-            os.replace(self.dir / "fields.partial", self.dir / "fields")
-            summary = {
-                "status": status,
-                "message": outcome.message,
-                "reported_steps": len(outcome.records) - 1,
-                "wall_time_s": wall_time,
-                **{k: v for k, v in self.meta.items() if k != "scene"},
-            }
-            atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")
-            stages = stages_report(
-                records_to_columns(outcome.records),
-                self.scene.particle.radius,
-                self.scene.loading.rates,
-                self.scene.loading.walls,
-                self.scene.material.yield_stress,
-                self.problem.material_bulk_modulus,
-            )
-            atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
-        self.comm.barrier()
+        _on_rank0(self.comm, self._finish, outcome, status, wall_time)
+
+    def _finish(self, outcome, status: str, wall_time: float) -> None:
+        publish_fields(self.dir)
+        stages = stages_report(
+            self._columns(outcome.records),
+            self.scene.particle.radius,
+            self.scene.loading.rates,
+            self.scene.loading.walls,
+            self.scene.material.yield_stress,
+            self.problem.material_bulk_modulus,
+        )
+        atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
+        summary = {
+            "status": status,
+            "message": outcome.message,
+            "reported_steps": len(outcome.records) - 1,
+            "wall_time_s": wall_time,
+            **{k: v for k, v in self.meta.items() if k != "scene"},
+        }
+        # last: a run.json saying 'completed' means every other file is complete
+        atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")

@@ -191,13 +191,32 @@ _SECTIONS = {
 }
 
 
+#: Largest integer literal accepted (a 400-digit integer would overflow float()).
+MAX_INTEGER = 10**15
+#: Largest number of reported steps (every reported step rewrites the curve files).
+MAX_REPORTED_STEPS = 100_000
+#: Largest scene file read (a scene is a few hundred bytes of TOML).
+MAX_SCENE_BYTES = 1_000_000
+#: First word of every PETSc option the solver's prefix can take (SNES, its line search
+#: and KSP, the preconditioner and its sub-solvers, matrix/factorisation packages).
+PETSC_OPTION_ROOTS = ("snes", "ksp", "pc", "mat", "mg", "sub", "fieldsplit", "npc")
+
+
 def _fail(key: str, problem: str) -> None:
     raise SceneError(f"{key}: {problem}")
 
 
+def _too_large(key: str, value: int) -> None:
+    if abs(value) > MAX_INTEGER:
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        _fail(key, f"is too large: an integer of about {digits} digits (at most {MAX_INTEGER:.0e})")
+
+
 def _number(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        _fail(key, f"must be a number, got {type(value).__name__} {value!r}")
+        _fail(key, f"must be a number, got {type(value).__name__} {_short(value)}")
+    if isinstance(value, int):
+        _too_large(key, value)
     if not math.isfinite(value):
         _fail(key, f"must be finite, got {value!r}")
     return float(value)
@@ -205,14 +224,38 @@ def _number(key: str, value: Any) -> float:
 
 def _integer(key: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        _fail(key, f"must be an integer, got {type(value).__name__} {value!r}")
+        _fail(key, f"must be an integer, got {type(value).__name__} {_short(value)}")
+    _too_large(key, value)
     return int(value)
 
 
 def _string(key: str, value: Any) -> str:
     if not isinstance(value, str):
-        _fail(key, f"must be a string, got {type(value).__name__} {value!r}")
+        _fail(key, f"must be a string, got {type(value).__name__} {_short(value)}")
     return value
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """repr of a value for a one-line message, cut to ``limit`` characters."""
+    text = repr(value) if not isinstance(value, int) or abs(value) <= MAX_INTEGER else "(huge)"
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_petsc_option_name(key: str, where: str) -> None:
+    """An option name as the solver applies it (under its prefix): no leading '-', one
+    word, and a known family, so that a typo fails here instead of being ignored."""
+    if key.startswith("-"):
+        _fail(where, f"write the option without the leading '-' (e.g. {key.lstrip('-')!r})")
+    if not key or any(c.isspace() for c in key) or not key.isascii():
+        _fail(where, f"not a PETSc option name: {key!r}")
+    root = key.split("_", 1)[0]
+    if root not in PETSC_OPTION_ROOTS:
+        _fail(
+            where,
+            f"unknown PETSc option family {root!r} (known: "
+            f"{', '.join(r + '_' for r in PETSC_OPTION_ROOTS)})",
+        )
 
 
 def _coerce(key: str, annotation: str, value: Any) -> Any:
@@ -236,8 +279,11 @@ def _coerce(key: str, annotation: str, value: Any) -> Any:
             _fail(key, "must be a table of PETSc options")
         out = {}
         for k, v in value.items():
-            if isinstance(v, dict | list):
+            check_petsc_option_name(str(k), f"{key}.{k}")
+            if isinstance(v, dict | list) or not isinstance(v, str | int | float | bool):
                 _fail(f"{key}.{k}", "must be a scalar PETSc option value")
+            if isinstance(v, int) and not isinstance(v, bool):
+                _too_large(f"{key}.{k}", v)
             out[str(k)] = str(v).lower() if isinstance(v, bool) else str(v)
         return out
     raise AssertionError(f"unhandled annotation {annotation} for {key}")  # programming error
@@ -293,8 +339,8 @@ def _validate(scene: Scene) -> None:
         _fail("loading.rates", "no declared wall moves: nothing loads the particle")
     if not 0 < ld.final_strain < 1:
         _fail("loading.final_strain", f"must be in (0, 1), got {ld.final_strain}")
-    if ld.steps < 1:
-        _fail("loading.steps", f"must be >= 1, got {ld.steps}")
+    if not 1 <= ld.steps <= MAX_REPORTED_STEPS:
+        _fail("loading.steps", f"must be in [1, {MAX_REPORTED_STEPS}], got {ld.steps}")
     if ld.path:
         if ld.output_strains:
             _fail("loading.path", "cannot be combined with loading.output_strains")
@@ -308,6 +354,17 @@ def _validate(scene: Scene) -> None:
             _fail("loading.output_strains", "must be positive and strictly increasing")
         if st[-1] >= 1:
             _fail("loading.output_strains", f"must stay below 1, got {st[-1]}")
+        if len(st) > MAX_REPORTED_STEPS:
+            _fail(
+                "loading.output_strains", f"lists {len(st)} strains, at most {MAX_REPORTED_STEPS}"
+            )
+    elif ld.path:
+        h = max(ld.path) / ld.steps
+        count = sum(
+            max(1, round(abs(b - a) / h)) for a, b in zip((0.0, *ld.path), ld.path, strict=False)
+        )
+        if count > MAX_REPORTED_STEPS:
+            _fail("loading.path", f"gives {count} reported steps, at most {MAX_REPORTED_STEPS}")
     if me.size <= 0 or me.size >= p.radius:
         _fail("mesh.size", f"must be in (0, particle.radius), got {me.size}")
     if me.degree not in (1, 2, 3):
@@ -336,6 +393,45 @@ def _validate(scene: Scene) -> None:
         _fail("output.field_interval", f"must be >= 0, got {o.field_interval}")
 
 
+def _same(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-12, abs_tol=0.0)
+
+
+def _resolve_loading(loading: Loading, given: set[str]) -> Loading:
+    """Reject keys that contradict each other; resolve the ones that follow from others.
+
+    With ``output_strains`` the run ends at the last one and reports len(output_strains)
+    steps; with ``path`` it ends at the path's last waypoint. A key the user gave that
+    says otherwise is an error (it would be ignored); a default is replaced by the value in
+    force, so the resolved scene.toml (which writes every key) loads again unchanged."""
+    ld = loading
+    if ld.output_strains:
+        end, n = ld.output_strains[-1], len(ld.output_strains)
+        if "final_strain" in given and not _same(ld.final_strain, end):
+            word = "beyond" if end > ld.final_strain else "short of"
+            _fail(
+                "loading.output_strains",
+                f"ends at {end:g}, {word} loading.final_strain = {ld.final_strain:g}: give one "
+                "of them (the run ends at the last output strain)",
+            )
+        if "steps" in given and ld.steps != n:
+            _fail(
+                "loading.steps",
+                f"is {ld.steps} but loading.output_strains lists {n} strains: give one of them",
+            )
+        return dataclasses.replace(ld, final_strain=end, steps=n)
+    if ld.path:
+        end = ld.path[-1]
+        if "final_strain" in given and not _same(ld.final_strain, end):
+            _fail(
+                "loading.final_strain",
+                f"is {ld.final_strain:g} but loading.path ends at {end:g}: give one of them "
+                "(a path replaces final_strain)",
+            )
+        return dataclasses.replace(ld, final_strain=end)
+    return ld
+
+
 def scene_from_dict(data: dict[str, Any]) -> Scene:
     """Build and validate a scene from a parsed TOML document."""
     sections = {}
@@ -345,18 +441,43 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
         sections[name] = _section(name, _SECTIONS[name], table)
     scene = Scene(**sections)
     _validate(scene)
+    if "loading" in sections:
+        given = set(data["loading"])
+        scene = dataclasses.replace(scene, loading=_resolve_loading(scene.loading, given))
     return scene
 
 
 def load_scene(path: str | Path) -> Scene:
     """Read a scene file; every failure is a one-line SceneError."""
     path = Path(path)
+    if path.is_dir():
+        raise SceneError(f"{path}: is a folder, not a scene file")
     if not path.is_file():
         raise SceneError(f"{path}: scene file not found")
     try:
-        data = tomllib.loads(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_SCENE_BYTES:
+            raise SceneError(f"{path}: {size} bytes, too large for a scene file (a TOML text)")
+        raw = path.read_bytes()
+    except OSError as e:
+        raise SceneError(f"{path}: cannot read the scene file ({e.strerror})") from None
+    if b"\0" in raw:
+        raise SceneError(f"{path}: a binary file (NUL bytes), not a TOML scene")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(
+            f"{path}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}); "
+            "a scene is a TOML text file"
+        ) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{path}: not valid TOML ({e})") from None
+    except RecursionError:
+        raise SceneError(f"{path}: not usable TOML (nested too deeply)") from None
+    except ValueError as e:  # e.g. an integer beyond Python's 4300-digit conversion limit
+        raise SceneError(f"{path}: not usable TOML ({str(e).split(';')[0]})") from None
     return scene_from_dict(data)
 
 

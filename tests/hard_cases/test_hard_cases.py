@@ -15,7 +15,7 @@ import pytest
 from dolfinx import fem
 from mpi4py import MPI
 
-from conftest import VENV_BIN, mpirun
+from conftest import VENV_BIN, mpirun, on_every_rank
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -48,7 +48,7 @@ def arrays(outcome):
 def assert_finite_and_capped(outcome, problem):
     _, F, rec = arrays(outcome)
     assert np.all(np.isfinite(F))
-    assert np.all(np.isfinite(problem.u.x.array))
+    assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
     cap = problem.scene.solver.max_newton_iterations
     assert all(r.newton_iterations <= cap * max(r.substeps + r.cutbacks, 1) for r in rec)
 
@@ -229,8 +229,8 @@ def test_case09_undeformed_first_newton_step_is_finite():
     p = ParticleProblem(sc, build_octant(sc))
     b = fem.assemble_vector(p.residual)
     A = fem.assemble_matrix(p.jacobian)
-    assert np.all(np.isfinite(b.array)) and np.allclose(b.array, 0.0)
-    assert np.all(np.isfinite(A.data))
+    assert on_every_rank(np.all(np.isfinite(b.array)) and np.allclose(b.array, 0.0))
+    assert on_every_rank(np.all(np.isfinite(A.data)))
     p.set_time(0.01 * 0.5)
     result = p.solve()
     assert result.converged and np.all(np.isfinite(result.residual_norms))
