@@ -5,7 +5,15 @@ STAMP := $(VENV)/.sphere-triax-setup
 OUT ?= results/default
 PYTEST_ARGS ?=
 
-.PHONY: setup run test lint ctest clean paper fig2
+# The suite's fast part at 2 MPI processes (every collective code path; the tests assert on
+# reduced data and a failure on one rank ends all: tests/conftest.py). The Hertz test (a
+# 94k-dof verification, minutes at 2 ranks) and the tests that launch their own mpirun are
+# left out. `timeout`: a rank left waiting at a collective call fails CI instead of stalling it.
+MPI_TEST_TIMEOUT ?= 600
+MPI_PYTEST = timeout --kill-after=30 $(MPI_TEST_TIMEOUT) $(BIN)/mpirun -n 2 $(BIN)/python -m \
+	pytest -q -p no:cacheprovider -m "not mpi and not hard_cases and not slow" -k "not hertz"
+
+.PHONY: setup run test test-mpi lint ctest clean paper fig2
 
 setup: $(STAMP)
 
@@ -20,6 +28,10 @@ test: setup
 	$(BIN)/ruff check python tests demos benchmarks
 	$(BIN)/ruff format --check python tests demos benchmarks
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(MPI_PYTEST)
+
+test-mpi: setup
+	$(MPI_PYTEST)
 
 ctest: setup
 	cmake -S . -B build -DPython3_EXECUTABLE=$(abspath $(BIN)/python) && ctest --test-dir build --output-on-failure

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import make_shared_tmp
+from conftest import REPO, make_shared_tmp
 from sphere_triax import compat
 from sphere_triax.cli import main
-from sphere_triax.output import CSV_COLUMNS
+from sphere_triax.output import CSV_COLUMNS, SCHEMA, column_units
 from sphere_triax.scene import load_scene
 
 SCENE = """
@@ -49,6 +49,34 @@ def test_curves_csv_columns_and_rows(run_dir):
     assert data["step"].tolist() == [0, 1, 2]
     assert np.allclose(data["d_z"], [0.0, 0.01, 0.02])
     assert data["F_z"][2] > data["F_z"][1] > 0 and np.all(data["F_x"] == 0)
+
+
+def test_strain_column_is_the_fastest_walls_d_over_r0(run_dir):
+    """Uniaxial z at final strain 0.04 in 2 steps: strain 0, 0.02, 0.04 = d_z / 0.5."""
+    data = np.genfromtxt(run_dir / "out" / "curves.csv", delimiter=",", names=True)
+    assert np.allclose(data["strain"], [0.0, 0.02, 0.04], rtol=0, atol=1e-15)
+    assert np.array_equal(data["strain"], data["d_z"] / 0.5)
+
+
+def test_h5_datasets_carry_units(run_dir):
+    with h5py.File(run_dir / "out" / "curves.h5") as f:
+        units = {name: f[name].attrs["units"] for name in f}
+    assert (units["d_z"], units["F_z"], units["time"], units["strain"]) == ("mm", "N", "s", "-")
+    assert units["max_penetration"] == "mm" and units["wall_time"] == "s"
+    assert all(units[name] == column_units(name) for name in units)
+    assert set(CSV_COLUMNS) <= set(units)
+    assert any(name.startswith("coalesced_") for name in units)
+
+
+def test_readme_schema_table_is_the_code_schema():
+    """One documented schema: the README's table lists exactly output.SCHEMA (name, units,
+    files, in order), so a column added in one place and not the other fails here."""
+    text = (REPO / "README.md").read_text()
+    table = text.split("<!-- curves-schema -->")[1]
+    rows = [ln.split("|")[1:-1] for ln in table.strip().splitlines() if ln.startswith("| `")]
+    readme = [(c.strip().strip("`"), u.strip(), f.strip()) for c, u, f, _ in rows]
+    code = [(c.name, c.units, "csv, h5" if c.csv else "h5") for c in SCHEMA]
+    assert readme == code
 
 
 def test_h5_has_the_same_arrays_and_metadata(run_dir):

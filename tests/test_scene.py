@@ -6,8 +6,8 @@ import subprocess
 import sys
 
 import pytest
+from mpi4py import MPI
 
-from sphere_triax.cli import main
 from sphere_triax.scene import (
     Scene,
     SceneError,
@@ -70,7 +70,8 @@ def test_resolved_scene_round_trips(tmp_path):
     assert load_scene(path) == scene
 
 
-# (TOML text, the key the message must name, a word the message must contain)
+# (TOML text, the key the message must name, a word the message must contain); the command
+# line's handling of each (exit 2, one line, nothing written) is in test_hostile_input.py
 BAD_SCENES = [
     ("[particle]\nradius = -0.5", "particle.radius", "> 0"),
     ("[material]\npoisson = 0.5", "material.poisson", "0.5"),
@@ -97,19 +98,6 @@ BAD_SCENES = [
 ]
 
 
-@pytest.mark.parametrize("text,key,word", BAD_SCENES, ids=[b[1] or "toml" for b in BAD_SCENES])
-def test_bad_scene_rejected_with_one_line(tmp_path, capsys, text, key, word):
-    path = tmp_path / "bad.toml"
-    path.write_text(text + "\n")
-    status = main(["run", str(path), "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    assert status == 2
-    assert err.count("\n") == 1, err
-    assert err.startswith("sphere-triax: error: ")
-    assert key in err and word in err, err
-    assert not (tmp_path / "out").exists()
-
-
 def test_bad_scene_messages_are_distinct():
     messages = set()
     for text, _, _ in BAD_SCENES:
@@ -122,6 +110,7 @@ def test_bad_scene_messages_are_distinct():
     assert len(messages) == len(BAD_SCENES)
 
 
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own process")
 def test_missing_scene_file_exit_2_no_traceback(tmp_path):
     proc = subprocess.run(
         [
@@ -144,3 +133,39 @@ def test_missing_scene_file_exit_2_no_traceback(tmp_path):
 def test_defaults_are_the_paper_particle():
     s = Scene()
     assert (s.particle.radius, s.material.young) == (0.5, 10000.0)
+
+
+@pytest.mark.parametrize(
+    "loading,final_strain,steps",
+    [
+        ({"output_strains": [0.1, 0.3]}, 0.3, 2),  # beyond the default final_strain 0.2
+        ({"output_strains": [0.05], "final_strain": 0.05, "steps": 1}, 0.05, 1),
+        ({"path": [0.1, 0.05], "steps": 4}, 0.05, 4),
+        ({"path": [0.1, 0.05, 0.15], "final_strain": 0.15}, 0.15, 20),
+    ],
+)
+def test_keys_that_follow_from_others_are_resolved_and_reload(tmp_path, loading, final_strain,
+                                                              steps):  # fmt: skip
+    """Keys the user left out take the value in force (the run ends at the last output
+    strain or waypoint); the resolved scene.toml, which writes every key, loads again to the
+    same scene although it then 'gives' final_strain and steps beside them."""
+    scene = scene_from_dict({"loading": loading})
+    assert (scene.loading.final_strain, scene.loading.steps) == (final_strain, steps)
+    path = tmp_path / "resolved.toml"
+    path.write_text(scene_to_toml(scene))
+    assert "final_strain = " in path.read_text() and "steps = " in path.read_text()
+    assert load_scene(path) == scene
+
+
+@pytest.mark.parametrize(
+    "loading,key",
+    [
+        ({"output_strains": [0.1, 0.3], "final_strain": 0.2}, "loading.output_strains"),
+        ({"output_strains": [0.1], "final_strain": 0.2}, "loading.output_strains"),
+        ({"output_strains": [0.1, 0.2], "steps": 20}, "loading.steps"),
+        ({"path": [0.1, 0.05], "final_strain": 0.2}, "loading.final_strain"),
+    ],
+)
+def test_contradictory_keys_are_rejected(loading, key):
+    with pytest.raises(SceneError, match=key.replace(".", r"\.")):
+        scene_from_dict({"loading": loading})

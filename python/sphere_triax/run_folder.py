@@ -221,10 +221,8 @@ def check_fit_inputs(folders, *, allow_incomplete: bool) -> list[FitInput]:
     for folder in map(Path, folders):
         real = folder.resolve()
         if real in seen:
-            raise RunFolderError(
-                f"{folder}: given twice ({seen[real]} is the same folder): its points would "
-                "count twice"
-            )
+            same = "" if str(seen[real]) == str(folder) else f" (as {seen[real]} too)"
+            raise RunFolderError(f"{folder}: given twice{same}: its points would count twice")
         seen[real] = folder
         item = _read_fit_input(folder)
         for other in inputs:

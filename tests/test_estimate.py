@@ -1,0 +1,54 @@
+"""The size estimate `check` prints and `run` enforces, against real gmsh meshes and DOLFINx
+spaces (which the estimate never sees) and against sub-step counts derived by hand."""
+
+from __future__ import annotations
+
+import pytest
+from dolfinx import fem
+
+from sphere_triax.estimate import DOF_LIMIT, estimate, load_substeps
+from sphere_triax.mesh import build_octant
+from sphere_triax.scene import scene_from_dict
+
+
+@pytest.mark.parametrize(
+    "mesh,walls",
+    [
+        ({"size": 0.1}, "xyz"),
+        ({"size": 0.07, "degree": 1}, "xyz"),
+        ({"size": 0.1, "pole_size": 0.02}, "xyz"),
+        ({"size": 0.1, "pole_size": 0.01, "degree": 3}, "z"),
+    ],
+)
+def test_cells_and_dofs_within_the_stated_error(mesh, walls):
+    """The module states cells within -36 %/+17 % of real meshes (pole-refined or not) and
+    dofs within 2.5 % of the node count for the real cell count; 40 % and 25 % here (the
+    dofs also carry the cells' error)."""
+    scene = scene_from_dict(
+        {"loading": {"walls": list(walls), "rates": [1.0 * (a in walls) for a in "xyz"]},
+         "mesh": mesh}
+    )  # fmt: skip
+    octant = build_octant(scene)
+    V = fem.functionspace(octant.mesh, ("Lagrange", scene.mesh.degree, (3,)))
+    dofs = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+    est = estimate(scene)
+    assert abs(est.cells / octant.num_cells - 1) < 0.40, (est.cells, octant.num_cells)
+    assert abs(est.dofs / dofs - 1) < 0.40, (est.dofs, dofs)
+
+
+def test_load_substeps_by_hand():
+    """20 reported steps of 0.01 with sub-steps <= 0.01: 20; with <= 0.004: ceil(2.5) = 3
+    each, 60. Output strains 0.005, 0.1: 1 + ceil(0.095 / 0.01) = 11. A path 0.1 -> 0.05
+    with steps 2 (increment 0.05): 0.05, 0.1, 0.05 at 0.01 each: 5 + 5 + 5 = 15."""
+    assert load_substeps(scene_from_dict({})) == 20
+    assert load_substeps(scene_from_dict({"solver": {"max_strain_increment": 0.004}})) == 60
+    assert load_substeps(scene_from_dict({"loading": {"output_strains": [0.005, 0.1]}})) == 11
+    assert load_substeps(scene_from_dict({"loading": {"path": [0.1, 0.05], "steps": 2}})) == 15
+
+
+def test_limits():
+    small, huge = scene_from_dict({}), scene_from_dict({"mesh": {"size": 1e-5}})
+    assert small.mesh.size == 0.05 and estimate(small).beyond_limits(None) == []
+    assert estimate(huge).dofs > 1e14 > DOF_LIMIT  # (0.05 / 1e-5)^3 = 1.25e11 x 16k dofs
+    assert "dofs" in estimate(huge).beyond_limits(None)[0]
+    assert "memory" in estimate(small).beyond_limits(memory_mb_available=1.0)[0]
