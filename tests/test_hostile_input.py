@@ -158,6 +158,12 @@ CASES = [
         ["run", "ok.toml", "--out", "done", "--resume"],
         ("resume is not implemented yet",),
     ),
+    (
+        "scene-in-out",
+        {},
+        ["run", "done/scene.toml", "--out", "done", "--overwrite"],
+        ("done/scene.toml", "would be replaced"),
+    ),
     ("out-is-file", {}, ["run", "ok.toml", "--out", "afile"], ("afile", "not a folder")),
     ("out-under-file", {}, ["run", "ok.toml", "--out", "afile/sub"], ("afile/sub", "cannot write")),
     ("check-binary", {"b.toml": b"\xff\xfe\x00"}, ["check", "b.toml"], ("b.toml", "binary")),

@@ -170,7 +170,9 @@ def _prepare_run(args):
     too_big = _too_big(scene, args.scene)
     if too_big and not args.force:
         raise UsageError(f"{too_big}; give --force to run it anyway")
-    prepare_run_folder(args.out, overwrite=args.overwrite, resume=args.resume)
+    prepare_run_folder(
+        args.out, overwrite=args.overwrite, resume=args.resume, scene_file=args.scene
+    )
     return scene
 
 

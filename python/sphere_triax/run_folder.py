@@ -118,12 +118,19 @@ def check_creatable(folder: str | Path, option: str = "--out") -> None:
         raise RunFolderError(f"{option} {folder}: cannot write in {parent} (permission denied)")
 
 
-def prepare_run_folder(folder: str | Path, *, overwrite: bool, resume: bool) -> None:
+def prepare_run_folder(
+    folder: str | Path, *, overwrite: bool, resume: bool, scene_file: str | Path | None = None
+) -> None:
     """The checks ``sphere-triax run`` makes before meshing: never replace results unless
     told, and the folder must be writable. The writer deletes the old results itself."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise RunFolderError(f"--out {folder}: exists and is not a folder")
+    if scene_file is not None and Path(scene_file).resolve() == (folder / "scene.toml").resolve():
+        raise RunFolderError(
+            f"--out {folder}: the scene file {scene_file} would be replaced by the resolved "
+            "scene; copy it elsewhere or choose another folder"
+        )
     found = existing_results(folder)
     if found and resume:
         raise RunFolderError(f"--out {folder}: --resume: resume is not implemented yet")
