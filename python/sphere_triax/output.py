@@ -3,8 +3,11 @@
 Nothing is left half-written looking complete: tabular files are written to a temporary
 name and renamed (after every reported step, so a stopped run keeps what converged), and
 field files grow in ``DIR/fields.partial/`` which is renamed to ``DIR/fields/`` when the run
-ends. ``DIR/run.json`` says whether the run completed and why it stopped. Only rank 0
-writes the small files; the XDMF writer is collective.
+ends. ``DIR/run.json`` says whether the run completed and why it stopped; it is written
+last. Only rank 0 writes the small files, and a write that fails there raises
+:class:`~sphere_triax.files.OutputError` on every rank; the XDMF writer is collective. Of an
+earlier run in the same folder only the tool's own files are deleted (run_folder.py).
+The columns of the curves, with their units, are :data:`SCHEMA`.
 """
 
 from __future__ import annotations
