@@ -73,9 +73,9 @@ def test_substeps_reduce_the_step_error(plain):
     assert abs(sub4 - reference) < abs(plain[3] - reference)
 
 
-def test_elastic_scene_has_no_load_step_error():
+def test_elastic_scene_has_no_load_step_error(shared_tmp):
     """Hyperelasticity is path-independent: Richardson's error column vanishes (up to the
-    Newton tolerance), whatever the sub-step."""
+    Newton tolerance), whatever the sub-step; curves.csv carries the estimate columns."""
     scene = scene_from_dict(
         {
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.004,
@@ -85,10 +85,13 @@ def test_elastic_scene_has_no_load_step_error():
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
-    outcome, _ = simulate(scene)
+    outcome, _ = simulate(scene, shared_tmp / "out")
     r = outcome.records[-1]
     assert r.force[2] > 1.0
     assert np.all(np.abs(r.force_error) <= 1e-8 * r.force[2] + 1e-12)
+    csv = np.genfromtxt(shared_tmp / "out" / "curves.csv", delimiter=",", names=True)
+    assert np.array_equal(csv["F_z_err"], csv["F_z_est"] - csv["F_z"])
+    assert csv["F_z_est"][-1] == pytest.approx(r.force_estimate[2], rel=1e-15)
 
 
 def test_step_floor_stops_a_crawl():
