@@ -65,7 +65,8 @@ def measure(loading, steps, size, pole, solver):
     est = (
         raw if recs[-1].force_estimate is None else np.array([r.force_estimate[axis] for r in recs])
     )
-    its = sum(r.newton_iterations for r in outcome.records)
+    runs = [outcome] + ([outcome.companion] if outcome.companion else [])
+    its = sum(r.newton_iterations for o in runs for r in o.records)  # both Richardson runs
     return {"F": est, "raw": raw, "its": its, "wall": wall, "done": outcome.completed,
             "cutbacks": sum(r.cutbacks for r in outcome.records),
             "timings": dict(problem.timings)}  # fmt: skip

@@ -61,6 +61,6 @@ def test_np1_equals_np2(tmp_path, name):
     assert a.shape == b.shape and a.size > 1
     for col in ("F_x", "F_y", "F_z", "volume_ratio", "plastic_volume_fraction"):
         scale = max(np.abs(a[col]).max(), 1e-300)
-        # Newton is converged to rtol 1e-10: two decompositions differ by round-off only
+        # Newton stops at a residual of 1e-6 N (forces ~1e-9 relative), far below 1e-8
         assert np.abs(a[col] - b[col]).max() <= 1e-8 * scale, col
     assert np.array_equal(a["newton_its"], b["newton_its"])

@@ -127,8 +127,10 @@ class Solver:
 
     linear_solver: str = "mumps"  # "mumps" (direct LU) or "gamg" (CG + algebraic multigrid)
     max_newton_iterations: int = 25
-    rtol: float = 1e-10
-    atol: float = 1e-9  # N, nodal residual of the octant
+    # Convergence stated as force accuracy: a nodal residual of 1e-6 N moves the wall forces
+    # (10-500 N) by ~1e-9 relative; tighter tolerances only add the last Newton iteration.
+    rtol: float = 1e-8
+    atol: float = 1e-6  # N, nodal residual of the octant
     line_search: str = "l2"  # fewer Newton iterations than bt, same forces (issue 8 note)
     max_cutbacks: int = 8  # halvings of a load step before the run stops
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:

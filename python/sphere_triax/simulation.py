@@ -42,7 +42,9 @@ def simulate(
         log.info("Richardson: the run at twice the sub-step first")
         coarse, _ = _simulate(coarse_scene, None, comm, extra_options, refine=1)
         scene = dataclasses.replace(scene, solver=dataclasses.replace(solver, richardson=True))
-        return _simulate(scene, out_dir, comm, extra_options, refine=2, coarse=coarse)
+        outcome, problem = _simulate(scene, out_dir, comm, extra_options, refine=2, coarse=coarse)
+        outcome.companion = coarse
+        return outcome, problem
     return _simulate(scene, out_dir, comm, extra_options)
 
 

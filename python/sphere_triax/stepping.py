@@ -58,6 +58,8 @@ class RunOutcome:
     completed: bool
     message: str
     records: list[StepRecord] = field(default_factory=list)
+    #: the run at twice the sub-step that a Richardson run extrapolates from (else None)
+    companion: RunOutcome | None = None
 
 
 def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
