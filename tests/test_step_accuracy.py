@@ -58,8 +58,9 @@ def test_richardson_pair_and_columns(plain):
     the raw force (a first-order error removed)."""
     est, outcome = force(uniaxial(6, richardson=True), estimate=True)
     r = outcome.records[-1]
-    assert r.force[2] == pytest.approx(plain[6], rel=1e-10)
-    assert est == pytest.approx(2 * plain[6] - plain[3], rel=1e-10)
+    # equal to Newton's tolerance (1e-6 N residual): serial, or the fine half of 2 ranks
+    assert r.force[2] == pytest.approx(plain[6], rel=1e-7)
+    assert est == pytest.approx(2 * plain[6] - plain[3], rel=1e-7)
     assert r.force_error[2] == pytest.approx(est - r.force[2], rel=1e-12)
     reference = 2 * plain[24] - plain[12]
     assert abs(est - reference) < abs(r.force[2] - reference) / 3

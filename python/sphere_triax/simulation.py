@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -27,39 +26,58 @@ def simulate(
 ) -> tuple[RunOutcome, ParticleProblem]:
     """Run ``scene``; with ``out_dir`` write its result folder as the steps converge.
 
-    With ``solver.richardson`` the scene is first run at twice its sub-step (no output),
-    then at its sub-step, each sub-step of the first halved exactly; every record of the
-    second carries the extrapolation 2 F(h) - F(2h) (the load-step error is first order,
-    benchmarks/results/step_accuracy.md) and its difference to the raw force."""
-    coarse = None
-    if scene.solver.richardson:
-        solver = dataclasses.replace(
-            scene.solver,
-            richardson=False,
-            max_strain_increment=2 * scene.solver.max_strain_increment,
-        )
-        coarse_scene = dataclasses.replace(scene, solver=solver)
+    With ``solver.richardson`` the scene runs twice: at twice its sub-step (no output) and
+    at its sub-step, each sub-step of the first halved exactly; every record of the second
+    carries the extrapolation 2 F(h) - F(2h) (the load-step error is first order,
+    benchmarks/results/step_accuracy.md) and its difference to the raw force. On one
+    process the two runs follow each other; on several, the processes split in two halves
+    that run them at the same time (the fine run on the half holding rank 0), so on 2 cores
+    the pair costs about the wall time of its fine run alone."""
+    if not scene.solver.richardson:
+        return _simulate(scene, out_dir, comm, extra_options)
+    if comm.size == 1:
         log.info("Richardson: the run at twice the sub-step first")
-        coarse, _ = _simulate(coarse_scene, None, comm, extra_options, refine=1)
-        scene = dataclasses.replace(scene, solver=dataclasses.replace(solver, richardson=True))
-        outcome, problem = _simulate(scene, out_dir, comm, extra_options, refine=2, coarse=coarse)
-        outcome.companion = coarse
-        return outcome, problem
-    return _simulate(scene, out_dir, comm, extra_options)
+        coarse, _ = _simulate(scene, None, comm, extra_options, refine=1, coarsen=2)
+        return _simulate(
+            scene, out_dir, comm, extra_options, refine=2, coarsen=2, companion=lambda: coarse
+        )
+    fine_size = (comm.size + 1) // 2
+    coarse_root = fine_size  # world rank of the coarse half's first process
+    fine = comm.rank < fine_size
+    half = comm.Split(0 if fine else 1, comm.rank)
+    if fine:
+        outcome, problem = _simulate(
+            scene,
+            out_dir,
+            half,
+            extra_options,
+            refine=2,
+            coarsen=2,
+            companion=lambda: comm.bcast(None, root=coarse_root),
+        )
+    else:
+        coarse, problem = _simulate(scene, None, half, extra_options, refine=1, coarsen=2)
+        comm.bcast(coarse, root=coarse_root)
+        outcome = None
+    outcome = comm.bcast(outcome, root=0)  # every process returns the fine run's outcome
+    return outcome, problem
 
 
-def _attach_estimate(record, coarse: RunOutcome | None) -> None:
-    if coarse is None:
-        return
-    if record.step < len(coarse.records):
-        other = coarse.records[record.step]
-        record.force_estimate = 2.0 * record.force - other.force
-    else:  # the coarse run stopped before this strain
-        record.force_estimate = np.full(3, np.nan)
-    record.force_error = record.force_estimate - record.force
+def _attach_estimates(records, coarse: RunOutcome) -> None:
+    """2 F(h) - F(2h) at each reported step the coarse run reached (NaN beyond)."""
+    for record in records:
+        if record.step < len(coarse.records):
+            other = coarse.records[record.step]
+            record.force_estimate = 2.0 * record.force - other.force
+        else:  # the coarse run stopped before this strain
+            record.force_estimate = np.full(3, np.nan)
+        record.force_error = record.force_estimate - record.force
 
 
-def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None):
+def _simulate(scene, out_dir, comm, extra_options, refine=1, coarsen=1, companion=None):
+    """One run. ``refine``/``coarsen`` scale its sub-steps (see run_loading); ``companion``
+    returns the coarse run of a Richardson pair, called once this run's steps are done,
+    before the result folder is finished (the running curves lack the estimates)."""
     t0 = time.perf_counter()
     octant = build_octant(scene, comm)
     problem = ParticleProblem(scene, octant, extra_options)
@@ -74,13 +92,15 @@ def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None):
     writer = RunWriter(out_dir, scene, problem, comm) if out_dir is not None else None
 
     def on_record(record, outcome):
-        _attach_estimate(record, coarse)
         if writer is None:
             return
         writer.write_fields(record.step, record.time)
         writer.write_curves(outcome.records, "running", time.perf_counter() - t0)
 
-    outcome = run_loading(problem, on_record, refine=refine)
+    outcome = run_loading(problem, on_record, refine=refine, coarsen=coarsen)
+    if companion is not None:
+        outcome.companion = companion()
+        _attach_estimates(outcome.records, outcome.companion)
     if writer is not None:
         last = outcome.records[-1]
         writer.write_fields(last.step, last.time, last=True)

@@ -87,12 +87,14 @@ def run_loading(
     problem: ParticleProblem,
     on_record: Callable[[StepRecord, RunOutcome], None] | None = None,
     refine: int = 1,
+    coarsen: int = 1,
 ) -> RunOutcome:
     """Drive the walls through the scene's reported strains; returns every converged record.
 
-    Each reported interval gets ``refine * ceil(interval / max_strain_increment)`` equal
-    sub-steps, so a run with ``refine = 2`` halves every sub-step of the run with
-    ``refine = 1`` exactly (the pair Richardson extrapolation needs)."""
+    Each reported interval gets ``refine * ceil(interval / (coarsen * max_strain_increment))``
+    equal sub-steps, so the runs (refine, coarsen) = (2, 2) and (1, 2) are a pair whose
+    first halves every sub-step of the second exactly (what Richardson extrapolation
+    needs); (1, 1) is a plain run."""
     scene = problem.scene
     report = scene.report_times()
     targets = [t for t, _, _ in report]
@@ -108,7 +110,7 @@ def run_loading(
 
     t = 0.0
     previous_target = 0.0
-    dt_max = scene.solver.max_strain_increment * scene.time_scale()
+    dt_max = coarsen * scene.solver.max_strain_increment * scene.time_scale()
     max_cutbacks = scene.solver.max_cutbacks
     hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
     previous = None  # the converged state before the current one, for the predictor
