@@ -1,7 +1,6 @@
 """Tests of the analytic truncated-sphere model (Frenning 2013, Sec. 3-4). Units: mm, N, MPa."""
 
-import itertools
-
+import independent_model as ref
 import numpy as np
 import pytest
 
@@ -114,26 +113,31 @@ def test_single_contact_case_satisfies_first_order_volume():
 
 
 @pytest.mark.parametrize("consistency", ["first_order", "exact"])
-def test_active_set_is_self_consistent_and_unique(consistency):
-    # The returned R must satisfy active = {r_i < R} and be the fixed-set root for that set;
-    # compare with a brute-force search over all 2^3 wall-pair subsets.
+def test_radius_and_active_set_match_the_independent_reference(consistency):
+    # Random states of up to three wall pairs, some fixed (d = 0), some missing.  The reference
+    # (independent_model: ball inside the box of the walls, volume and areas integrated
+    # numerically, R by brentq, no shared code) needs no active-set iteration: a wall joins once
+    # R > r_i.  Before impingement both describe the same body, so R agrees to the reference's
+    # round-off (V to ~4e-15 relative, xtol 1e-15 mm): rel 1e-11.  The active sets must agree
+    # wherever r_i is not within 1e-12 of R (a fixed wall at R0 when nothing moves).
     rng = np.random.default_rng(3)
-    m = 3000
+    m = 300
     d = rng.uniform(0, 0.2 * R0, (m, 3)) * (rng.random((m, 3)) < 0.7)
     walls = rng.random((m, 3)) < 0.8
-    h = H / KAPPA
     sol = wall_response(d, walls, R0, H, KAPPA, consistency=consistency)
     r = np.where(walls, R0 - d, np.inf)
-    found = np.full(m, np.nan)
-    for sub in itertools.product([False, True], repeat=3):
-        act = np.broadcast_to(np.array(sub), r.shape) & walls
-        R = truncated_sphere_radius(r, R0, h, active=act, consistency=consistency, multiplicity=2)
-        consistent = np.all((r < R[:, None]) == act, axis=1) & np.isfinite(R)
-        found = np.where(consistent & np.isnan(found), R, found)
-    ok = sol.solved
-    assert ok.mean() > 0.95
-    assert sol.R[ok] == pytest.approx(found[ok], rel=1e-12)
-    assert np.array_equal(sol.active[ok], (r < sol.R[:, None])[ok])
+    compared = 0
+    for k in range(m):
+        st = ref.solve_state(d[k], walls[k], R0, H, KAPPA, consistency)
+        if not sol.valid[k]:  # the package says impinged or no root: so must the reference
+            assert st.impinged or not np.isfinite(st.R), k
+            continue
+        assert not st.impinged, k
+        assert sol.R[k] == pytest.approx(st.R, rel=1e-11), k
+        clear = np.abs(r[k] - st.R) > 1e-12
+        assert np.array_equal(sol.active[k][clear], (r[k] < st.R)[clear]), k
+        compared += 1
+    assert compared > 0.8 * m
 
 
 def test_fixed_lateral_wall_activates_exactly_at_r_star():
