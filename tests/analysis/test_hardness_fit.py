@@ -7,6 +7,7 @@ import independent_model as ref
 import numpy as np
 import pytest
 
+from sphere_triax.analysis import hardness_fit
 from sphere_triax.analysis.hardness_fit import (
     CURVE_COLUMNS,
     Run,
@@ -231,3 +232,77 @@ def test_load_curves_csv_and_precedence(tmp_path):
     one.mkdir()
     (one / "curves.csv").write_text(",".join(CURVE_COLUMNS) + "\n" + ",".join(["1"] * 9) + "\n")
     assert load_curves(one).d.shape == (1, 3)
+
+
+def test_load_curves_csv_comment_lines(tmp_path):
+    # Another code's CSV: '#' comment lines before the header and between data rows; and
+    # numpy.savetxt's default, a header written as '# d_x,d_y,...'.
+    cols = _columns()
+    rows = [",".join(f"{cols[k][i]:.17g}" for k in CURVE_COLUMNS) for i in range(7)]
+    lines = ["# written by another code", "# units: mm, N", ",".join(CURVE_COLUMNS)]
+    lines += rows[:3] + ["# a comment between data rows"] + rows[3:]
+    (tmp_path / "curves.csv").write_text("\n".join(lines) + "\n")
+    cur = load_curves(tmp_path)
+    for k, v in cols.items():
+        np.testing.assert_array_equal(cur[k], v)
+    hashed = tmp_path / "hashed_header"
+    hashed.mkdir()
+    lines = ["# " + ",".join(CURVE_COLUMNS), *rows]
+    (hashed / "curves.csv").write_text("\n".join(lines) + "\n")
+    np.testing.assert_array_equal(load_curves(hashed)["F_y"], cols["F_y"])
+
+
+def test_load_curves_csv_errors_name_the_file_and_line(tmp_path):
+    header = ",".join(CURVE_COLUMNS)
+    good = ",".join(["1"] * len(CURVE_COLUMNS))
+    cases = {
+        "bad_cell": [header, good, good.replace("1", "abc", 1)],
+        "short_row": [header, good, "1,2,3"],
+    }
+    for name, lines in cases.items():
+        run_dir = tmp_path / name
+        run_dir.mkdir()
+        (run_dir / "curves.csv").write_text("\n".join(lines) + "\n")
+        with pytest.raises(ValueError) as exc:
+            load_curves(run_dir)
+        msg = str(exc.value)
+        assert str(run_dir / "curves.csv") in msg and "line 3" in msg, msg
+
+
+@pytest.mark.parametrize("variant", [False, True])
+def test_unconverged_point_set_reports_the_points_of_the_final_solve(monkeypatch, variant):
+    # One outer pass only and a start far from the truth: the impingement step moves between
+    # the start and the solution, so the point set does not settle.  n_points / rms (from the
+    # final least-squares solve) and their per-run splits must describe the same points.
+    monkeypatch.setattr(hardness_fit, "_MAX_OUTER", 1)
+    runs = synthetic_runs(noise=0.01, seed=2)
+    if variant:
+        fit = fit_hardness_variant(runs, R0, KAPPA, fit_shape=False, H_inf0=0.2 * H_TRUE)
+    else:
+        fit = fit_hardness(runs, R0, KAPPA, H0=0.5 * H_TRUE, n_bootstrap=0)
+    assert not fit.points_converged  # the case under test
+    assert fit.n_points == int(fit.n_points_per_run.sum()) == sum(int(m.sum()) for m in fit.masks)
+    # the global RMS is the point-weighted mean of the per-run mean squares
+    per_run = np.sum(fit.n_points_per_run * fit.rms_per_run**2) / fit.n_points
+    assert fit.rms**2 == pytest.approx(per_run, rel=1e-12)
+
+
+def test_fit_range_is_never_re_entered_after_impingement():
+    # An unload/reload path: 1:1:1 loaded past impingement (strain 0.25; the independent
+    # reference puts it at 0.18917), unloaded to 0.05, reloaded to 0.1.  On the way back the
+    # model is valid again (checked: the case is not vacuous), but the paper's range is the
+    # deformation *prior to* contact impingement: no point after the first invalid step.
+    s = np.concatenate([np.linspace(0, 0.25, 26), np.linspace(0.24, 0.05, 20), [0.07, 0.1]])
+    d = np.repeat(s[:, None] * R0, 3, axis=1)
+    _, F, impinged = ref.curves(d, (1, 1, 1), R0, H_TRUE, KAPPA)
+    run = Run(d, np.nan_to_num(F), [True] * 3, "unload-reload")
+    sol = predict_forces(run, R0, KAPPA, H_TRUE)
+    first_bad = int(np.argmin(sol.valid))
+    assert first_bad == int(np.argmax(impinged)) and s[first_bad] == pytest.approx(0.19)
+    assert sol.valid[first_bad:].sum() >= 10  # valid again after the unloading
+    mask = fit_points(run, sol, R0)
+    assert mask[1:first_bad].all() and not mask[first_bad:].any()
+    # and the fit on that run uses the first loading only
+    fit = fit_hardness([run], R0, KAPPA, n_bootstrap=0)
+    assert np.array_equal(fit.masks[0], mask)
+    assert fit.H == pytest.approx(H_TRUE, rel=1e-8)

@@ -83,12 +83,38 @@ def _read_h5(path: Path) -> dict[str, np.ndarray]:
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a CSV curves file.
+
+    Lines starting with '#' are comments, except a '#' line that names every required column
+    before any other header: that is the header (numpy.savetxt writes it so).  Otherwise the
+    first non-comment line is the header.  Errors name the file and the line.
+    """
+    header: list[str] | None = None
+    rows: list[list[float]] = []
     with open(path, newline="") as fh:
-        rows = [row for row in csv.reader(fh) if row and any(c.strip() for c in row)]
-    if not rows:
+        for lineno, row in enumerate(csv.reader(fh), start=1):
+            cells = [c.strip() for c in row]
+            if not any(cells):
+                continue
+            if cells[0].startswith("#"):
+                names = [cells[0].lstrip("#").strip(), *cells[1:]]
+                if header is None and all(k in names for k in _REQUIRED):
+                    header = names
+                continue
+            if header is None:
+                header = cells
+                continue
+            if len(cells) != len(header):
+                raise ValueError(
+                    f"{path}: line {lineno}: {len(cells)} values, header has {len(header)}"
+                )
+            try:
+                rows.append([float(c) for c in cells])
+            except ValueError as e:
+                raise ValueError(f"{path}: line {lineno}: {e}") from None
+    if header is None:
         raise ValueError(f"{path}: empty file, expected a header line")
-    header = [c.strip().lstrip("#").strip() for c in rows[0]]
-    data = np.array([[float(c) for c in row] for row in rows[1:]], float).reshape(-1, len(header))
+    data = np.array(rows, float).reshape(-1, len(header))
     return {name: data[:, k] for k, name in enumerate(header)}
 
 
@@ -172,7 +198,12 @@ def _masks(runs, R0, kappa, hardness, consistency, max_strain, force_tol):
 def _least_squares_with_points(
     runs, x0, make_hardness, R0, kappa, consistency, max_strain, force_tol, bounds
 ):
-    """Alternate least-squares solves (fixed point set) and point-set updates until stable."""
+    """Alternate least-squares solves (fixed point set) and point-set updates until stable.
+
+    Returns (solution, the point set that solution was computed on, converged): when the set
+    does not settle, the newer set is not returned, so that every count and RMS describes the
+    points of the final solve.
+    """
     x = np.asarray(x0, float)
     masks = _masks(runs, R0, kappa, make_hardness(x), consistency, max_strain, force_tol)
     for _ in range(_MAX_OUTER):
@@ -191,8 +222,8 @@ def _least_squares_with_points(
         new = _masks(runs, R0, kappa, make_hardness(x), consistency, max_strain, force_tol)
         if all(np.array_equal(a, b) for a, b in zip(new, masks, strict=True)):
             return sol, masks, True
-        masks = new
-    return sol, masks, False
+        solved_on, masks = masks, new
+    return sol, solved_on, False
 
 
 def _jacobian_stats(sol, confidence):
