@@ -477,3 +477,55 @@ def test_model_limit_extrapolates_beyond_the_data():
     assert ext["strain"] == pytest.approx(s_hand, abs=1e-9)
     assert full["strain"] == pytest.approx(s_hand, abs=1e-9)
     assert full["reason"] == "impingement"
+
+
+def test_model_limit_says_extrapolated_only_for_a_limit_on_the_continuation():
+    from sphere_triax.analysis.hardness_fit import Run
+
+    kappa = bulk_modulus(E, 0.3)
+    # unconfined uniaxial (one wall pair) never impinges: the continuation to 0.999 finds no
+    # limit, so no reported value is extrapolated
+    d, F = model_curves(182.2, 0.3, RATES[3], walls=(True, False, False))
+    uni = model_limit(Run(d, F, [True, False, False]), R0, kappa, 182.2)
+    assert uni["strain"] is None and uni["extrapolated"] is False
+    assert uni["searched_to_strain"] == pytest.approx(0.999)
+    # a run that never moved has no direction to continue in
+    still = model_limit(Run(np.zeros((3, 3)), np.zeros((3, 3)), [True] * 3), R0, kappa, 182.2)
+    assert still["strain"] is None and still["extrapolated"] is False
+    assert still["searched_to_strain"] == 0.0
+    # without extrapolation the search ends with the data
+    d, F = model_curves(182.2, 0.3, RATES[0], n_steps=11)
+    inside = model_limit(Run(d, F, [True] * 3), R0, kappa, 182.2, extrapolate=False)
+    assert inside["extrapolated"] is False and inside["searched_to_strain"] == pytest.approx(0.05)
+
+
+def test_rms_note_states_the_formula(dataset):
+    _, _, result = dataset
+    notes = " ".join(result.notes)
+    assert "RMS = sqrt(mean((F_model - F_FEM)^2))" in notes, notes
+
+
+def test_fig3_fills_every_tied_most_deformed_contact(dataset, tmp_path, monkeypatch):
+    # 1:1:1 has three walls with the largest final d, 1:1:0.5 two, 1:0.5:0.5 and 1:0:0 one:
+    # every one of them is drawn with filled symbols (and a solid model line).
+    from matplotlib.axes import Axes
+
+    _, _, result = dataset
+    calls = []
+    plot = Axes.plot
+
+    def recording_plot(self, *args, **kw):
+        calls.append(kw)
+        return plot(self, *args, **kw)
+
+    monkeypatch.setattr(Axes, "plot", recording_plot)
+    info = plot_fig3(result, tmp_path / "fig3.png")
+    fem = [c for c in calls if c.get("linestyle") == "none" and c.get("marker") != "*"]
+    fem = [c for c in fem if "markerfacecolor" in c]
+    filled = [sum(c["markerfacecolor"] == f"C{k}" for c in fem) for k in range(len(LABELS))]
+    assert filled == [3, 2, 1, 1]
+    solid = [
+        sum(c.get("linestyle") == "-" and c["color"] == f"C{k}" for c in calls) for k in range(4)
+    ]
+    assert solid == [3, 2, 1, 1]
+    assert [e["main_axes"] for e in info["loadings"]] == ["xyz", "xy", "x", "x"]

@@ -242,8 +242,9 @@ def model_limit(
     The path is the run's d, linear between steps; the first crossing is located by bisection
     (to 1e-12 of a step).  If the model stays valid over the whole run and ``extrapolate``,
     the path is continued proportionally, d = s R0 d_last / max(d_last), up to s = 0.999.
-    Returns {"strain", "d" (3,), "reason" ("impingement"/"no_solution"), "extrapolated"}, with
-    strain None if no limit is found.
+    Returns {"strain", "d" (3,), "reason" ("impingement"/"no_solution"), "extrapolated",
+    "searched_to_strain"}: strain None if no limit is found up to ``searched_to_strain``;
+    ``extrapolated`` is True only for a limit found on the continuation beyond the data.
     """
 
     def state(dd):
@@ -266,15 +267,26 @@ def model_limit(
         solved = state(a + hi * (b - a))[1]
         return a + lo * (b - a), ("impingement" if solved else "no_solution")
 
+    def found(dd, reason, extrapolated, searched):
+        return {
+            "strain": strain_of(dd),
+            "d": dd,
+            "reason": reason,
+            "extrapolated": extrapolated,
+            "searched_to_strain": searched,
+        }
+
     sol = predict_forces(run, R0, kappa, H, consistency)
     valid = np.logical_and.accumulate(sol.valid)
     d = run.d
+    s_data = float(np.max(engineering_strain(run, R0), initial=0.0))
     if not valid.all():
         k = int(np.argmin(valid))
         if k == 0:
-            return {"strain": 0.0, "d": d[0], "reason": "no_solution", "extrapolated": False}
+            return found(d[0], "no_solution", False, s_data)
         dl, reason = bisect(d[k - 1], d[k])
-        return {"strain": strain_of(dl), "d": dl, "reason": reason, "extrapolated": False}
+        return found(dl, reason, False, s_data)
+    searched = s_data
     if extrapolate:
         last = np.where(run.walls, d[-1], 0.0)
         top = float(np.max(last))
@@ -286,17 +298,19 @@ def model_limit(
             ok = np.logical_and.accumulate(
                 wall_response(path, run.walls, R0, H, kappa, consistency=consistency).valid
             )
+            searched = 0.999
             if not ok.all():
                 k = int(np.argmin(ok))
                 if k > 0:
                     dl, reason = bisect(path[k - 1], path[k])
-                    return {
-                        "strain": strain_of(dl),
-                        "d": dl,
-                        "reason": reason,
-                        "extrapolated": True,
-                    }
-    return {"strain": None, "d": None, "reason": None, "extrapolated": bool(extrapolate)}
+                    return found(dl, reason, True, searched)
+    return {
+        "strain": None,
+        "d": None,
+        "reason": None,
+        "extrapolated": False,
+        "searched_to_strain": searched,
+    }
 
 
 # --------------------------------------------------------------------------------- table1
@@ -625,7 +639,8 @@ def table1(
     if max_strain is not None:
         notes.append(f"Fitted strain additionally capped at max_i d_i / R0 <= {max_strain:g}.")
     notes.append(
-        "RMS = sqrt(mean(F_model - F_FEM)^2) over the fitted (step, wall) points, F per wall in N."
+        "RMS = sqrt(mean((F_model - F_FEM)^2)) over the fitted (step, wall) points, F per wall "
+        "in N."
     )
     notes.append(
         "CIs: Jacobian (t quantile, assumes independent residuals: optimistic) and bootstrap "
@@ -782,8 +797,9 @@ def plot_fig3(
 
     ``result_or_runs``: a :class:`Table1Result`, or run folders (then H is fitted here, no
     bootstrap).  ``material`` = (sy, nu); default (100, 0.3) as in the paper, else the first.
-    One colour per loading; the most deformed contact (wall pair with the largest final d) is
-    drawn with filled symbols and a solid line, the others open / dashed.  The model line ends
+    One colour per loading; the most deformed contacts (the wall pairs with the largest final
+    d, all of them when tied) are drawn with filled symbols and solid lines, the others open /
+    dashed.  The model line ends
     where the model reaches impingement (marked by a star).  The view is limited to
     ``strain_max`` (default: 1.1 x the largest impingement strain, or all data if the model
     never impinges) so that the steep stage-4 FEM forces do not flatten the fitted range.
@@ -817,6 +833,8 @@ def plot_fig3(
         strain = engineering_strain(run, mat.R0)
         final = np.where(run.walls, run.d[-1], -np.inf)
         main_axis = int(np.argmax(final))
+        # every wall pair tied with the largest final d is "most deformed" (1:1:1: all three)
+        main = np.isclose(final, final[main_axis], rtol=1e-9, atol=0.0) & run.walls
         lim = model_limit(run, mat.R0, mat.kappa, H, consistency, extrapolate=False)
         path = _dense_path(run.d)
         sol = wall_response(path, run.walls, mat.R0, H, mat.kappa, consistency=consistency)
@@ -833,7 +851,7 @@ def plot_fig3(
                 continue
             if not (np.any(run.F[:, i] != 0.0) or np.any(np.nan_to_num(F_model[:, i]) != 0.0)):
                 continue
-            filled = i == main_axis
+            filled = bool(main[i])
             ax.plot(
                 strain,
                 run.F[:, i],
@@ -852,7 +870,12 @@ def plot_fig3(
                 linewidth=1.6 if filled else 1.0,
                 zorder=3 if filled else 2,
             )
-        entry = {"name": run.name, "main_axis": AXES[main_axis], "impingement_strain": None}
+        entry = {
+            "name": run.name,
+            "main_axis": AXES[main_axis],
+            "main_axes": "".join(a for a, m in zip(AXES, main, strict=True) if m),
+            "impingement_strain": None,
+        }
         if lim["strain"] is not None and np.any(ok):
             j = int(np.flatnonzero(ok)[-1])
             ax.plot(
