@@ -7,7 +7,8 @@ Stage 2, local plastic flow under each contact, ends at **coalescence**: the fir
 which one connected plastic zone joins two contact patches, or reaches from a contact the
 symmetry plane where it meets the zone of the opposite contact (the solver's
 ``coalesced_*`` flags, see ``sphere_triax.plastic_zones``). Johnson's cavity model predicts
-it at c = r (uniaxial) and c = r / sqrt(2) (proportional triaxial), F = 2 pi sy c^2 / 3.
+it at c = r (uniaxial) and c = r / sqrt(2) (proportional triaxial), F = 2 pi sy c^2 / 3; the
+paper reads the coalescence strain off Fig. 2 for these two loadings only (0.10 and 0.05).
 
 Stage 3, reduced stiffness, ends at the **onset of elastic volume reduction** (stage 4): the
 first step after coalescence at which the tangent stiffness dF/d(strain) exceeds
@@ -87,25 +88,40 @@ def detect_stages(
     return out
 
 
-def paper_estimates(radius: float, yield_stress: float, kappa: float, strain: float, kind: str):
-    """The paper's estimates at ``strain`` (d/R0) for a 'uniaxial' or 'triaxial' loading."""
+def paper_estimates(radius: float, yield_stress: float, strain: float, kind: str):
+    """The paper's cavity-model estimate at ``strain`` (d/R0): 'uniaxial' (c = r) or
+    'triaxial' (c = r / sqrt 2) coalescence of the plastic zones."""
     r = radius * (1.0 - strain)
-    est = {
+    return {
         "r": r,
         "cavity_model_coalescence_force": float(coalescence_force(r, yield_stress, kind)),
     }
-    return est
 
 
 def loading_kind(rates, walls) -> str:
-    """'uniaxial' (one moving wall, no other wall), 'triaxial' (three equal rates) or
-    'general' (the cavity model then uses the neighbouring-contact case c = r / sqrt 2)."""
+    """'uniaxial' (one moving wall pair, no other wall), 'closed_die' (one moving pair between
+    fixed lateral walls), 'triaxial' (three equal rates) or 'general'."""
     moving = [i for i, v in enumerate(rates) if v > 0]
-    if len(moving) == 1 and len(walls) == 1:
-        return "uniaxial"
+    if len(moving) == 1:
+        return "uniaxial" if len(walls) == 1 else "closed_die"
     if len(moving) == 3 and max(rates) == min(rates):
         return "triaxial"
     return "general"
+
+
+#: The paper's coalescence strains, read off Fig. 2 (nu 0.3, sy 100): only these two loadings.
+PAPER_COALESCENCE_STRAIN = {"uniaxial": 0.10, "triaxial": 0.05}
+
+#: Which cavity-model case applies: zones of opposite contacts meet at the centre (c = r) when
+#: only one wall pair moves (uniaxial, closed die: the fixed walls carry little force while the
+#: zones grow); zones of perpendicular loaded contacts meet at c = r / sqrt 2 otherwise
+#: (for a general loading evaluated at the fastest wall's r, an approximation).
+CAVITY_CASE = {
+    "uniaxial": "uniaxial",
+    "closed_die": "uniaxial",
+    "triaxial": "triaxial",
+    "general": "triaxial",
+}
 
 
 def stages_report(curves: dict, radius, rates, walls, yield_stress, kappa) -> dict:
@@ -120,14 +136,15 @@ def stages_report(curves: dict, radius, rates, walls, yield_stress, kappa) -> di
     kind = loading_kind(rates, walls)
     report["loading"] = kind
     report["wall"] = axis
-    cavity_kind = "uniaxial" if kind == "uniaxial" else "triaxial"
+    cavity_kind = CAVITY_CASE[kind]
     if yield_stress is not None:
-        paper_strain = 0.10 if kind == "uniaxial" else 0.05
+        paper_strain = PAPER_COALESCENCE_STRAIN.get(kind)
         report["paper"] = {
             "coalescence_strain_from_fig2": paper_strain,
-            "at_paper_strain": paper_estimates(
-                radius, yield_stress, kappa, paper_strain, cavity_kind
-            ),
+            "cavity_model_case": cavity_kind,
+            "at_paper_strain": None
+            if paper_strain is None
+            else paper_estimates(radius, yield_stress, paper_strain, cavity_kind),
         }
         if kind == "triaxial":
             # the displaced material fills the cube of half-width r when 8 r^3 = V0; beyond,
@@ -143,6 +160,6 @@ def stages_report(curves: dict, radius, rates, walls, yield_stress, kappa) -> di
                 }
         if report["coalescence"] is not None:
             report["paper"]["at_detected_coalescence"] = paper_estimates(
-                radius, yield_stress, kappa, report["coalescence"]["strain"], cavity_kind
+                radius, yield_stress, report["coalescence"]["strain"], cavity_kind
             )
     return report
