@@ -8,7 +8,9 @@ loadings with the fastest wall along x (documented in the README and in table1.m
 each run to one reported step past the strain at which the truncated-sphere model (at
 H = 1.8 sy, close to every fitted H) reaches contact impingement: the fit uses no point
 beyond it, and deep in stage 4 the FE solve gets slow (sy = 200, nu = 0.4, 1:1:1 at 0.08 mm
-crawled for > 20 min past strain 0.2). A study
+crawled for > 20 min past strain 0.2). ``MAX_FINAL_STRAIN`` only bounds the search: every
+Table 1 loading impinges below it (1:0.5:0.5, the latest, at 0.27-0.28), so every run covers
+its whole fitted range. A study
 folder holds one run folder per (material, loading); a run whose ``run.json`` says
 ``completed`` for the same scene is not run again, so a crashed or interrupted study is
 resumed by running the same command.
@@ -32,7 +34,9 @@ from sphere_triax.scene import Scene, load_scene, scene_from_dict
 
 MATERIALS = ((100.0, 0.3), (100.0, 0.4), (200.0, 0.3), (200.0, 0.4))  # (sy MPa, nu)
 LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
-MAX_FINAL_STRAIN = 0.24
+#: Upper bound of the final strain; above the latest impingement of the loadings (1:0.5:0.5:
+#: 0.2676-0.2777 for H = 1.6-2.0 sy), so that no run stops inside its fitted range.
+MAX_FINAL_STRAIN = 0.30
 
 
 def final_strain(rates, yield_stress, poisson, step, radius=0.5, young=1.0e4) -> float:

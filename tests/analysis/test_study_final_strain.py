@@ -1,0 +1,35 @@
+"""The study's final strains cover the fitted range of every run (sphere_triax.study)."""
+
+import numpy as np
+import pytest
+
+from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
+from sphere_triax.study import LOADINGS, MATERIALS, MAX_FINAL_STRAIN, PRESETS, final_strain
+
+R0 = 0.5
+
+
+def impingement_strain(rates, H, kappa):
+    """First strain on a 1e-4 grid at which the model is invalid along the loading."""
+    s = np.arange(1, 5001) * 1e-4
+    d = np.outer(s, np.asarray(rates, float) / max(rates)) * R0
+    invalid = np.flatnonzero(~wall_response(d, [True] * 3, R0, H, kappa).valid)
+    assert invalid.size, rates
+    return s[invalid[0]]
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_every_run_reaches_past_the_model_limit(preset):
+    # The fit uses every step before the model's impingement at the fitted H.  Fitted H lie in
+    # 1.69-1.79 sy (benchmarks/results/table1_presets.md; the paper's 1.75-1.84 sy) and the
+    # impingement strain grows with H, so a run must end beyond the limit at 2.0 sy -- else its
+    # last steps before the limit are missing from the fit (1:0.5:0.5 stopped at 0.24 against a
+    # limit of 0.27-0.28).
+    step = PRESETS[preset].strain_step
+    for sy, nu in MATERIALS:
+        kappa = float(bulk_modulus(1e4, nu))
+        for rates in LOADINGS:
+            end = final_strain(rates, sy, nu, step)
+            limit = impingement_strain(rates, 2.0 * sy, kappa)
+            assert end >= limit, (preset, sy, nu, rates, end, limit)
+            assert end <= MAX_FINAL_STRAIN + 1e-12
