@@ -25,7 +25,6 @@ from sphere_triax.analysis.table1 import (
     FIT_RANGE_NOTE,
     PAPER_TABLE1,
     collect_runs,
-    model_limit,
     plot_fig3,
     table1,
     write_dem_parameters,
@@ -456,47 +455,6 @@ def test_dem_parameters_round_trip_and_reproduce_forces(dataset, tmp_path):
             _, R, r_axis = dem_wall_forces(p, [mid * R0] * 3)
             lo, hi = (mid, hi) if np.isfinite(R) and not impinged(R, r_axis) else (lo, mid)
         assert per["1:1:1"] == pytest.approx(lo, abs=1e-9)
-
-
-def test_model_limit_extrapolates_beyond_the_data():
-    from sphere_triax.analysis.hardness_fit import Run
-
-    kappa = bulk_modulus(E, 0.3)
-    d, F = model_curves(182.2, 0.3, RATES[0], n_steps=11)  # up to strain 0.05
-    run = Run(d, F, [True] * 3)
-    inside = model_limit(run, R0, kappa, 182.2, extrapolate=False)
-    assert inside["strain"] is None
-    ext = model_limit(run, R0, kappa, 182.2)
-    full = model_limit(Run(*model_curves(182.2, 0.3, RATES[0]), [True] * 3), R0, kappa, 182.2)
-    assert ext["extrapolated"] and not full["extrapolated"]
-    # 1:1:1, first order, derived by hand (test_fit_independent.triaxial_impingement_strain):
-    # R = sqrt(2) r in the cubic -8 R^3 + (18 + 6 h) r R^2 - 6 (1 + h) r^3 - 4 R0^3 = 0 gives
-    # r = R0 (7.5 + 1.5 h - 4 sqrt 2)^(-1/3); both limits are bisected to ~1e-12
-    h = 182.2 / kappa
-    s_hand = 1.0 - (7.5 + 1.5 * h - 4 * math.sqrt(2)) ** (-1.0 / 3.0)
-    assert ext["strain"] == pytest.approx(s_hand, abs=1e-9)
-    assert full["strain"] == pytest.approx(s_hand, abs=1e-9)
-    assert full["reason"] == "impingement"
-
-
-def test_model_limit_says_extrapolated_only_for_a_limit_on_the_continuation():
-    from sphere_triax.analysis.hardness_fit import Run
-
-    kappa = bulk_modulus(E, 0.3)
-    # unconfined uniaxial (one wall pair) never impinges: the continuation to 0.999 finds no
-    # limit, so no reported value is extrapolated
-    d, F = model_curves(182.2, 0.3, RATES[3], walls=(True, False, False))
-    uni = model_limit(Run(d, F, [True, False, False]), R0, kappa, 182.2)
-    assert uni["strain"] is None and uni["extrapolated"] is False
-    assert uni["searched_to_strain"] == pytest.approx(0.999)
-    # a run that never moved has no direction to continue in
-    still = model_limit(Run(np.zeros((3, 3)), np.zeros((3, 3)), [True] * 3), R0, kappa, 182.2)
-    assert still["strain"] is None and still["extrapolated"] is False
-    assert still["searched_to_strain"] == 0.0
-    # without extrapolation the search ends with the data
-    d, F = model_curves(182.2, 0.3, RATES[0], n_steps=11)
-    inside = model_limit(Run(d, F, [True] * 3), R0, kappa, 182.2, extrapolate=False)
-    assert inside["extrapolated"] is False and inside["searched_to_strain"] == pytest.approx(0.05)
 
 
 def test_rms_note_states_the_formula(dataset):

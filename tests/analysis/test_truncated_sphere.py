@@ -14,9 +14,11 @@ from sphere_triax.analysis.truncated_sphere import (
     consistency_epsilon,
     contact_forces,
     elastic_asymptote_force,
+    engineering_strain,
     impingement_free,
     lateral_activation_distance,
     mean_pressure,
+    model_limit,
     solve_contacts,
     strain_dependent_hardness,
     truncated_sphere_radius,
@@ -303,3 +305,48 @@ def test_private_solver_handles_batches_with_mixed_contact_counts():
     single = [truncated_sphere_radius(x, R0, 0.03, multiplicity=2) for x in r]
     assert batch == pytest.approx(np.array(single), rel=1e-15)
     assert ts.CONSISTENCY_MODES == ("first_order", "exact")
+
+
+def proportional_path(rates, s_max, n):
+    return np.linspace(0.0, s_max, n)[:, None] * R0 * np.asarray(rates, float) / max(rates)
+
+
+def test_model_limit_extrapolates_beyond_the_data():
+    # 1:1:1, first order, derived by hand (test_fit_independent.triaxial_impingement_strain):
+    # R = sqrt(2) r in the cubic -8 R^3 + (18 + 6 h) r R^2 - 6 (1 + h) r^3 - 4 R0^3 = 0 gives
+    # r = R0 (7.5 + 1.5 h - 4 sqrt 2)^(-1/3); model_limit bisects to ~1e-12 of a step.
+    h = H / KAPPA
+    s_hand = 1.0 - (7.5 + 1.5 * h - 4 * np.sqrt(2)) ** (-1.0 / 3.0)
+    short = proportional_path((1, 1, 1), 0.05, 11)
+    inside = model_limit(short, [True] * 3, R0, H, KAPPA, extrapolate=False)
+    assert inside["strain"] is None
+    ext = model_limit(short, [True] * 3, R0, H, KAPPA)
+    full = model_limit(proportional_path((1, 1, 1), 0.3, 61), [True] * 3, R0, H, KAPPA)
+    assert ext["extrapolated"] and not full["extrapolated"]
+    assert ext["strain"] == pytest.approx(s_hand, abs=1e-9)
+    assert full["strain"] == pytest.approx(s_hand, abs=1e-9)
+    assert ext["reason"] == full["reason"] == "impingement"
+
+
+def test_model_limit_says_extrapolated_only_for_a_limit_on_the_continuation():
+    # unconfined uniaxial (one wall pair) never impinges: the continuation to 0.999 finds no
+    # limit, so no reported value is extrapolated
+    walls = [True, False, False]
+    uni = model_limit(proportional_path((1, 0, 0), 0.3, 61), walls, R0, H, KAPPA)
+    assert uni["strain"] is None and uni["extrapolated"] is False
+    assert uni["searched_to_strain"] == pytest.approx(0.999)
+    # a run that never moved has no direction to continue in
+    still = model_limit(np.zeros((3, 3)), [True] * 3, R0, H, KAPPA)
+    assert still["strain"] is None and still["extrapolated"] is False
+    assert still["searched_to_strain"] == 0.0
+    # without extrapolation the search ends with the data
+    short = proportional_path((1, 1, 1), 0.05, 11)
+    inside = model_limit(short, [True] * 3, R0, H, KAPPA, extrapolate=False)
+    assert inside["extrapolated"] is False and inside["searched_to_strain"] == pytest.approx(0.05)
+
+
+def test_engineering_strain_is_the_largest_closure_of_existing_walls():
+    # d = (0.1, 0.2, 0.3) mm on R0 = 0.5: 0.6 with all walls, 0.4 without the z pair
+    d = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])
+    assert engineering_strain(d, [True] * 3, R0).tolist() == pytest.approx([0.6, 0.0])
+    assert engineering_strain(d, [True, True, False], R0).tolist() == pytest.approx([0.4, 0.0])

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, stats
 
-from .truncated_sphere import StrainDependentHardness, wall_response
+from .truncated_sphere import StrainDependentHardness, engineering_strain, wall_response
 
 __all__ = [
     "CURVE_COLUMNS",
@@ -160,6 +160,10 @@ class Run:
     def from_curves(cls, curves: Curves, walls: Sequence[bool], name: str = "") -> Run:
         return cls(curves.d, curves.F, np.asarray(walls, bool), name)
 
+    def strain(self, R0: float) -> np.ndarray:
+        """Engineering strain max_i d_i / R0 over the existing wall pairs, per step."""
+        return engineering_strain(self.d, self.walls, R0)
+
 
 # --------------------------------------------------------------------------- model and points
 def predict_forces(run: Run, R0: float, kappa: float, H, consistency: str = "first_order"):
@@ -173,7 +177,7 @@ def fit_points(
     """(steps, 3) mask of the contacts that enter the fit (see the module docstring)."""
     in_range = np.logical_and.accumulate(solution.valid)
     if max_strain is not None:
-        in_range &= np.max(np.where(run.walls, run.d, 0.0), axis=-1) / R0 <= max_strain
+        in_range &= run.strain(R0) <= max_strain
     touching = solution.active | (run.F > force_tol)
     return run.walls[None, :] & in_range[:, None] & touching
 

@@ -64,9 +64,11 @@ __all__ = [
     "consistency_epsilon",
     "contact_forces",
     "elastic_asymptote_force",
+    "engineering_strain",
     "impingement_free",
     "lateral_activation_distance",
     "mean_pressure",
+    "model_limit",
     "solve_contacts",
     "strain_dependent_hardness",
     "truncated_sphere_radius",
@@ -498,6 +500,97 @@ def wall_response(
     walls = np.broadcast_to(np.asarray(walls, bool), d.shape)
     r = np.where(walls, R0 - d, np.inf)
     return solve_contacts(r, R0, H, kappa, consistency=consistency, multiplicity=2, normals=_AXES)
+
+
+def engineering_strain(d: ArrayLike, walls: ArrayLike, R0: float) -> np.ndarray:
+    """max_i d_i / R0 over the existing wall pairs (closure 2 d over diameter 2 R0), per state.
+
+    The strain coordinate of every curve, fit range and limit in this package.
+    """
+    d = np.asarray(d, float)
+    return np.max(np.where(np.broadcast_to(walls, d.shape), d, 0.0), axis=-1) / R0
+
+
+def model_limit(
+    d: ArrayLike,
+    walls: ArrayLike,
+    R0: float,
+    H: float | ArrayLike | StrainDependentHardness,
+    kappa: float,
+    consistency: str = "first_order",
+    *,
+    extrapolate: bool = True,
+) -> dict:
+    """Strain at which the model leaves its range (impingement or no root) along a path.
+
+    ``d`` (steps, 3), ``walls`` as in :func:`wall_response`; the path is linear between
+    steps and the first crossing is located by bisection (to 1e-12 of a step).  If the model
+    stays valid over the whole path and ``extrapolate``, the path is continued proportionally,
+    d = s R0 d_last / max(d_last), up to s = 0.999.  Returns {"strain", "d" (3,), "reason"
+    ("impingement"/"no_solution"), "extrapolated", "searched_to_strain"}: strain None if no
+    limit is found up to ``searched_to_strain``; ``extrapolated`` is True only for a limit
+    found on the continuation beyond the data.
+    """
+    d = np.atleast_2d(np.asarray(d, float))
+    walls = np.asarray(walls, bool)
+
+    def response(dd):
+        return wall_response(dd, walls, R0, H, kappa, consistency=consistency)
+
+    def state(dd):
+        sol = response(np.atleast_2d(dd))
+        return bool(sol.valid[0]), bool(sol.solved[0])
+
+    def bisect(a, b):  # state(a) valid, state(b) invalid; returns the last valid point, reason
+        lo, hi = 0.0, 1.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if state(a + mid * (b - a))[0]:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 1e-12:
+                break
+        solved = state(a + hi * (b - a))[1]
+        return a + lo * (b - a), ("impingement" if solved else "no_solution")
+
+    def found(dd, reason, extrapolated, searched):
+        return {
+            "strain": float(engineering_strain(dd, walls, R0)),
+            "d": dd,
+            "reason": reason,
+            "extrapolated": extrapolated,
+            "searched_to_strain": searched,
+        }
+
+    valid = np.logical_and.accumulate(response(d).valid)
+    s_data = float(np.max(engineering_strain(d, walls, R0), initial=0.0))
+    if not valid.all():
+        k = int(np.argmin(valid))
+        if k == 0:
+            return found(d[0], "no_solution", False, s_data)
+        dl, reason = bisect(d[k - 1], d[k])
+        return found(dl, reason, False, s_data)
+    searched = s_data
+    if extrapolate:
+        last = np.where(walls, d[-1], 0.0)
+        top = float(np.max(last))
+        if top > 0.0 and top / R0 < 0.999:
+            s = np.linspace(top / R0, 0.999, 1000)
+            path = s[:, None] * R0 * (last / top)
+            ok = np.logical_and.accumulate(response(path).valid)
+            searched = 0.999
+            k = int(np.argmin(ok))
+            if not ok.all() and k > 0:
+                dl, reason = bisect(path[k - 1], path[k])
+                return found(dl, reason, True, searched)
+    return {
+        "strain": None,
+        "d": None,
+        "reason": None,
+        "extrapolated": False,
+        "searched_to_strain": searched,
+    }
 
 
 # ----------------------------------------------------------- Sec. 4: cavity model, asymptote

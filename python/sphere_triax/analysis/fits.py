@@ -1,0 +1,206 @@
+"""Table 1 fits: one constant hardness per material over all its loadings, with both
+consistency conditions, the strain-dependent variants, the model limit of every run and the
+sensitivity to the loading set.  Units: mm, N, MPa.
+
+Fitting range (as in the paper, "the entire deformation range prior to contact impingement"):
+all contacts that are active (in the model, or carrying FEM force) of all loadings of a
+material, at all steps before the first step at which the model -- at the fitted H -- has
+impinging contact patches or no solution (see :mod:`sphere_triax.analysis.hardness_fit`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sphere_triax import __version__
+
+from .hardness_fit import HardnessFit, VariantFit, fit_hardness, fit_hardness_variant
+from .paper import paper_reference
+from .runs import MaterialKey, MaterialRuns, collect_runs, find_material, material_list
+from .sensitivity import normalise_sets, sensitivity
+from .truncated_sphere import CONSISTENCY_MODES, model_limit
+
+__all__ = ["FIT_RANGE_NOTE", "MDR_SHAPE", "RMS_NOTE", "MaterialTable", "Table1Result", "table1"]
+
+#: (a, b) of the MDR yield-pressure law, pY = Y (1.75 exp(-4.4 delta/R) + 1), used for the
+#: strain-dependent variant with its shape fixed.
+MDR_SHAPE = (1.75, 4.4)
+
+FIT_RANGE_NOTE = (
+    "Fitting range: all active contacts, all loadings, all steps before the model's contact "
+    "impingement (the first step at which, at the fitted H, two contact patches of the "
+    "truncated sphere touch or the cubic has no physical root; never re-entered)."
+)
+
+RMS_NOTE = (
+    "RMS = sqrt(mean((F_model - F_FEM)^2)) over the fitted (step, wall) points, F per wall in N."
+)
+
+
+@dataclass
+class MaterialTable:
+    """Everything Table 1 reports for one material (plus the runs, for Fig. 3)."""
+
+    material: MaterialRuns
+    fit: HardnessFit  # the main fit (consistency of the table)
+    fit_first_order: HardnessFit
+    fit_exact: HardnessFit
+    variant_fixed: VariantFit | None
+    variant_free: VariantFit | None
+    variant_errors: dict[str, str]
+    sensitivity: dict[str, Any]
+    limits: list[dict[str, Any]]  # model limit per run, at the fitted H
+    fitted_strain_max: float
+    paper: dict[str, float] | None
+
+    @property
+    def key(self) -> MaterialKey:
+        return self.material.key
+
+    @property
+    def validity_strain_min(self) -> float | None:
+        vals = [lim["strain"] for lim in self.limits if lim["strain"] is not None]
+        return min(vals) if vals else None
+
+    def rel_diff(self) -> dict[str, float | None]:
+        if self.paper is None:
+            return {"H": None, "rms": None}
+        return {
+            "H": (self.fit.H - self.paper["H"]) / self.paper["H"],
+            "rms": (self.fit.rms - self.paper["rms"]) / self.paper["rms"],
+        }
+
+
+@dataclass
+class Table1Result:
+    materials: list[MaterialTable]
+    run_dirs: tuple[Path, ...]
+    options: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = (FIT_RANGE_NOTE,)
+    version: str = __version__
+
+    def material(self, yield_stress: float, poisson: float) -> MaterialTable:
+        tables = {t.key: t for t in self.materials}
+        key = find_material(tables, yield_stress, poisson)
+        if key is None:
+            raise KeyError(
+                f"no material sy={yield_stress:g}, nu={poisson:g} (have {material_list(tables)})"
+            )
+        return tables[key]
+
+
+def _fit_variants(mat: MaterialRuns, consistency: str, kw) -> tuple[dict, dict[str, str]]:
+    """The strain-dependent hardness with the MDR shape fixed and with its shape free."""
+    variants: dict[str, VariantFit | None] = {"fixed": None, "free": None}
+    errors: dict[str, str] = {}
+    a, b = MDR_SHAPE
+    for which, free in (("fixed", False), ("free", True)):
+        try:
+            variants[which] = fit_hardness_variant(
+                mat.runs, mat.R0, mat.kappa, fit_shape=free, a=a, b=b, consistency=consistency, **kw
+            )
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
+            errors[which] = f"{type(e).__name__}: {e}"
+    return variants, errors
+
+
+def table1(
+    run_dirs: Iterable[str | Path],
+    loading_sets: Mapping[str, Sequence[str]] | Sequence[Sequence[str]] | None = None,
+    *,
+    consistency: str = "first_order",
+    n_bootstrap: int = 200,
+    confidence: float = 0.95,
+    seed: int = 0,
+    max_strain: float | None = None,
+    fit_variants: bool = True,
+) -> Table1Result:
+    """Fit Table 1: one constant hardness per material over all its loadings.
+
+    ``loading_sets``: optional alternative sets of loading labels (a mapping label -> labels,
+    or a list of label lists) on which H is refitted in addition to the leave-one-loading-out
+    subsets.  A label that occurs in no material is an error.  ``consistency`` selects the
+    main fit ("first_order", the paper's Eqs. 8-12, or "exact", Eq. 7); both are always
+    fitted for the comparison.  ``max_strain`` optionally caps the fitted strain.
+    """
+    if consistency not in CONSISTENCY_MODES:
+        raise ValueError(f"consistency must be one of {CONSISTENCY_MODES}, got {consistency!r}")
+    run_dirs = tuple(Path(p) for p in run_dirs)
+    groups = collect_runs(run_dirs)
+    sets = normalise_sets(loading_sets)
+    all_labels = {lab for g in groups.values() for lab in g.loadings}
+    unknown = sorted({n for _, names in sets for n in names} - all_labels)
+    if unknown:
+        raise ValueError(
+            f"loading_sets name loadings {unknown} that no run has (known: {sorted(all_labels)})"
+        )
+    kw = {"max_strain": max_strain}
+    tables = []
+    for key, mat in groups.items():
+        ctx = f"material sy={key[0]:g} MPa, nu={key[1]:g}"
+        try:
+            fits = {
+                mode: fit_hardness(
+                    mat.runs,
+                    mat.R0,
+                    mat.kappa,
+                    consistency=mode,
+                    n_bootstrap=n_bootstrap if mode == consistency else 0,
+                    confidence=confidence,
+                    seed=seed,
+                    **kw,
+                )
+                for mode in ("first_order", "exact")
+            }
+        except ValueError as e:
+            raise ValueError(f"{ctx} ({', '.join(map(str, mat.run_dirs))}): {e}") from e
+        main = fits[consistency]
+        variants, errors = (
+            _fit_variants(mat, consistency, kw)
+            if fit_variants
+            else ({"fixed": None, "free": None}, {})
+        )
+        limits = [
+            model_limit(r.d, r.walls, mat.R0, main.H, mat.kappa, consistency) for r in mat.runs
+        ]
+        fitted = np.concatenate(
+            [r.strain(mat.R0)[m.any(axis=1)] for r, m in zip(mat.runs, main.masks, strict=True)]
+        )
+        tables.append(
+            MaterialTable(
+                material=mat,
+                fit=main,
+                fit_first_order=fits["first_order"],
+                fit_exact=fits["exact"],
+                variant_fixed=variants["fixed"],
+                variant_free=variants["free"],
+                variant_errors=errors,
+                sensitivity=sensitivity(mat, sets, {"consistency": consistency, **kw}),
+                limits=limits,
+                fitted_strain_max=float(fitted.max()) if fitted.size else 0.0,
+                paper=paper_reference(*key),
+            )
+        )
+    options = {
+        "consistency": consistency,
+        "n_bootstrap": n_bootstrap,
+        "confidence": confidence,
+        "seed": seed,
+        "max_strain": max_strain,
+        "loading_sets": [{"label": lab, "loadings": list(n)} for lab, n in sets],
+        "variant_shape_fixed": {"a": MDR_SHAPE[0], "b": MDR_SHAPE[1]},
+    }
+    notes = [FIT_RANGE_NOTE]
+    if max_strain is not None:
+        notes.append(f"Fitted strain additionally capped at max_i d_i / R0 <= {max_strain:g}.")
+    notes.append(RMS_NOTE)
+    notes.append(
+        "CIs: Jacobian (t quantile, assumes independent residuals: optimistic) and bootstrap "
+        "(percentile, whole runs resampled; degenerate (H, H) for a single run)."
+    )
+    return Table1Result(tables, run_dirs, options, tuple(notes))

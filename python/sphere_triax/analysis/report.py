@@ -1,0 +1,260 @@
+"""table1.json and table1.md: the Table 1 result written for readers and for other programs.
+
+Every file is written atomically (temporary name, then rename).  JSON holds no NaN: non-finite
+numbers become null.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sphere_triax.files import atomic_write_text
+from sphere_triax.scene import AXES
+
+from .fits import MaterialTable, Table1Result
+from .hardness_fit import HardnessFit, VariantFit
+
+__all__ = ["fmt", "jsonable", "markdown", "result_dict", "variant_dict", "write_table1"]
+
+
+def jsonable(obj: Any) -> Any:
+    """JSON-able copy: numpy -> Python, non-finite floats -> None, tuples -> lists."""
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+def fmt(v: float | None, spec: str = ".1f") -> str:
+    return "n/a" if v is None or not math.isfinite(v) else format(v, spec)
+
+
+def variant_dict(v: VariantFit | None) -> dict[str, Any] | None:
+    """The strain-dependent hardness fit as written to table1.json and the DEM files."""
+    if v is None:
+        return None
+    return {
+        "H_inf": v.H_inf,
+        "a": v.a,
+        "b": v.b,
+        "free": list(v.free),
+        "stderr": v.stderr,
+        "rms": v.rms,
+        "n_points": v.n_points,
+        "converged": v.points_converged,
+    }
+
+
+def _hardness_dict(x: HardnessFit) -> dict[str, Any]:
+    return {"H": x.H, "rms": x.rms, "n_points": x.n_points, "converged": x.points_converged}
+
+
+def material_dict(t: MaterialTable) -> dict[str, Any]:
+    """One material's entry of table1.json."""
+    m, f = t.material, t.fit
+    runs = []
+    for k, run in enumerate(m.runs):
+        strain = run.strain(m.R0)
+        fitted = f.masks[k].any(axis=1)
+        runs.append(
+            {
+                "name": run.name,
+                "loading": m.loadings[k],
+                "folder": m.run_dirs[k],
+                "walls": "".join(a for a, w in zip(AXES, run.walls, strict=True) if w),
+                "steps": int(run.d.shape[0]),
+                "max_strain": float(strain.max()) if strain.size else 0.0,
+                "fitted_strain_max": float(strain[fitted].max()) if fitted.any() else None,
+                "n_points": int(f.n_points_per_run[k]),
+                "rms": float(f.rms_per_run[k]),
+                "model_limit": t.limits[k],
+            }
+        )
+    fo, ex = t.fit_first_order, t.fit_exact
+    return jsonable(
+        {
+            "yield_stress": m.yield_stress,
+            "poisson": m.poisson,
+            "young": m.young,
+            "R0": m.R0,
+            "kappa": m.kappa,
+            "H": f.H,
+            "rms": f.rms,
+            "n_points": f.n_points,
+            "n_runs": len(m.runs),
+            "n_loadings": len(set(m.loadings)),
+            "consistency": f.consistency,
+            "max_strain_cut": f.max_strain,
+            "points_converged": f.points_converged,
+            "stderr": f.stderr,
+            "confidence": f.confidence,
+            "ci_jacobian": f.ci_jacobian,
+            "ci_bootstrap": f.ci_bootstrap,
+            "n_bootstrap": int(f.bootstrap_H.size),
+            "paper": t.paper,
+            "rel_diff": t.rel_diff(),
+            "runs": runs,
+            "variant": {
+                "shape_fixed_mdr": variant_dict(t.variant_fixed),
+                "shape_free": variant_dict(t.variant_free),
+                "errors": t.variant_errors,
+            },
+            "consistency_comparison": {
+                "first_order": _hardness_dict(fo),
+                "exact": _hardness_dict(ex),
+                "H_exact_minus_first_order": ex.H - fo.H,
+                "H_rel_diff": (ex.H - fo.H) / fo.H,
+                "rms_exact_minus_first_order": ex.rms - fo.rms,
+            },
+            "sensitivity": t.sensitivity,
+            "validity": {
+                "strain_min_model_limit": t.validity_strain_min,
+                "strain_max_fitted": t.fitted_strain_max,
+            },
+        }
+    )
+
+
+def result_dict(result: Table1Result) -> dict[str, Any]:
+    """table1.json."""
+    return jsonable(
+        {
+            "source": "Frenning, Mater. Lett. 92 (2013) 365-368, Table 1",
+            "units": {"length": "mm", "force": "N", "stress": "MPa"},
+            "package_version": result.version,
+            "run_dirs": list(result.run_dirs),
+            "options": result.options,
+            "notes": list(result.notes),
+            "materials": [material_dict(t) for t in result.materials],
+        }
+    )
+
+
+def markdown(result: Table1Result) -> str:
+    """table1.md: ours beside the paper's, then per material the details and the notes."""
+    lines = [
+        "# Table 1 -- hardness fits (Frenning, Mater. Lett. 92 (2013) 365-368)",
+        "",
+        f"Units: mm, N, MPa. Consistency: {result.options.get('consistency')}. "
+        f"sphere_triax {result.version}.",
+        "",
+        "| sy (MPa) | nu | H ours (MPa) | H paper (MPa) | rel diff H | RMS ours (N) "
+        "| RMS paper (N) | variant RMS fixed/free (N) | n loadings | n points |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in result.materials:
+        rd = t.rel_diff()
+        paper = t.paper or {}
+        vr = "/".join(fmt(v.rms, ".2f") if v else "n/a" for v in (t.variant_fixed, t.variant_free))
+        rel = "n/a" if rd["H"] is None else f"{100 * rd['H']:+.2f} %"
+        lines.append(
+            f"| {t.key[0]:g} | {t.key[1]:g} | {t.fit.H:.1f} | {fmt(paper.get('H'))} | {rel} "
+            f"| {t.fit.rms:.2f} | {fmt(paper.get('rms'))} | {vr} "
+            f"| {len(set(t.material.loadings))} | {t.fit.n_points} |"
+        )
+    lines.append("")
+    for t in result.materials:
+        f, s = t.fit, t.sensitivity
+        c = int(round(100 * f.confidence))
+        lines += [
+            f"## sy = {t.key[0]:g} MPa, nu = {t.key[1]:g}",
+            "",
+            f"- R0 = {t.material.R0:g} mm, E = {t.material.young:g} MPa, "
+            f"kappa = {t.material.kappa:.2f} MPa; runs: {len(t.material.runs)}",
+            f"- H = {f.H:.2f} MPa; {c} % CI Jacobian [{f.ci_jacobian[0]:.2f}, "
+            f"{f.ci_jacobian[1]:.2f}], bootstrap [{f.ci_bootstrap[0]:.2f}, {f.ci_bootstrap[1]:.2f}]"
+            f" ({f.bootstrap_H.size} resamples)",
+        ]
+        if t.paper:
+            rd = t.rel_diff()
+            lines.append(
+                f"- paper: H = {t.paper['H']:g} MPa ({100 * rd['H']:+.2f} %), "
+                f"RMS = {t.paper['rms']:g} N ({100 * rd['rms']:+.1f} %)"
+            )
+        fo, ex = t.fit_first_order, t.fit_exact
+        lines.append(
+            f"- consistency: first-order (Eq. 8) H = {fo.H:.3f} MPa, RMS = {fo.rms:.3f} N; "
+            f"exact (Eq. 7) H = {ex.H:.3f} MPa, RMS = {ex.rms:.3f} N; "
+            f"difference {100 * (ex.H - fo.H) / fo.H:+.3f} % in H"
+        )
+        for label, v in (("MDR shape fixed", t.variant_fixed), ("shape free", t.variant_free)):
+            if v is None:
+                err = t.variant_errors.get("fixed" if "fixed" in label else "free", "not fitted")
+                lines.append(f"- variant ({label}): {err}")
+            else:
+                lines.append(
+                    f"- variant ({label}): H_inf = {v.H_inf:.2f} MPa, a = {v.a:.3f}, "
+                    f"b = {v.b:.3f}, RMS = {v.rms:.3f} N (constant H: {f.rms:.3f} N)"
+                    + (
+                        f"; degenerate (b ~ 0 or a ~ 0): a constant H = {v.H_inf * (1 + v.a):.2f}"
+                        " MPa"
+                        if "a" in v.free and (abs(v.b) < 1e-6 or abs(v.a) < 1e-6)
+                        else ""
+                    )
+                )
+        per = ", ".join(
+            f"{r.name}: {rms:.2f} N ({n} pts)"
+            for r, rms, n in zip(t.material.runs, f.rms_per_run, f.n_points_per_run, strict=True)
+        )
+        lines.append(f"- RMS per loading: {per}")
+        if s.get("H_min") is not None:
+            lines.append(
+                f"- sensitivity (leave one loading out): H in [{s['H_min']:.2f}, "
+                f"{s['H_max']:.2f}] MPa (min without {s['left_out_at_min']}, "
+                f"max without {s['left_out_at_max']})"
+            )
+        else:
+            lines.append(f"- sensitivity (leave one loading out): {s.get('note', 'n/a')}")
+        if s.get("run_H_min") is not None:
+            lines.append(
+                f"- sensitivity (leave one run out): H in [{s['run_H_min']:.2f}, "
+                f"{s['run_H_max']:.2f}] MPa"
+            )
+        for a in s.get("alternative_sets", []):
+            lines.append(
+                f"- sensitivity (set {a['label']}): H = {fmt(a.get('H'), '.2f')} MPa, "
+                f"RMS = {fmt(a.get('rms'), '.2f')} N"
+                + (f", missing {a['missing']}" if a["missing"] else "")
+            )
+        vmin = t.validity_strain_min
+        lines.append(
+            f"- validity: model limit (impingement) at strain {fmt(vmin, '.4f')}; "
+            f"largest fitted strain {t.fitted_strain_max:.4f}"
+        )
+        lines.append("")
+    lines.append("## Notes")
+    lines.append("")
+    lines += [f"- {n}" for n in result.notes]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_table1(result: Table1Result, out_dir: str | Path) -> dict[str, Path]:
+    """Write ``table1.json`` and ``table1.md`` into out_dir (each atomically: temp + rename)."""
+    out_dir = Path(out_dir)
+    data = result_dict(result)
+    paths = {
+        "json": atomic_write_text(
+            out_dir / "table1.json", json.dumps(data, indent=2, allow_nan=False) + "\n"
+        ),
+        "md": atomic_write_text(out_dir / "table1.md", markdown(result)),
+    }
+    return paths
