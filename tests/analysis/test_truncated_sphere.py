@@ -1,7 +1,6 @@
 """Tests of the analytic truncated-sphere model (Frenning 2013, Sec. 3-4). Units: mm, N, MPa."""
 
-import itertools
-
+import independent_model as ref
 import numpy as np
 import pytest
 
@@ -15,9 +14,11 @@ from sphere_triax.analysis.truncated_sphere import (
     consistency_epsilon,
     contact_forces,
     elastic_asymptote_force,
+    engineering_strain,
     impingement_free,
     lateral_activation_distance,
     mean_pressure,
+    model_limit,
     solve_contacts,
     strain_dependent_hardness,
     truncated_sphere_radius,
@@ -114,26 +115,31 @@ def test_single_contact_case_satisfies_first_order_volume():
 
 
 @pytest.mark.parametrize("consistency", ["first_order", "exact"])
-def test_active_set_is_self_consistent_and_unique(consistency):
-    # The returned R must satisfy active = {r_i < R} and be the fixed-set root for that set;
-    # compare with a brute-force search over all 2^3 wall-pair subsets.
+def test_radius_and_active_set_match_the_independent_reference(consistency):
+    # Random states of up to three wall pairs, some fixed (d = 0), some missing.  The reference
+    # (independent_model: ball inside the box of the walls, volume and areas integrated
+    # numerically, R by brentq, no shared code) needs no active-set iteration: a wall joins once
+    # R > r_i.  Before impingement both describe the same body, so R agrees to the reference's
+    # round-off (V to ~4e-15 relative, xtol 1e-15 mm): rel 1e-11.  The active sets must agree
+    # wherever r_i is not within 1e-12 of R (a fixed wall at R0 when nothing moves).
     rng = np.random.default_rng(3)
-    m = 3000
+    m = 300
     d = rng.uniform(0, 0.2 * R0, (m, 3)) * (rng.random((m, 3)) < 0.7)
     walls = rng.random((m, 3)) < 0.8
-    h = H / KAPPA
     sol = wall_response(d, walls, R0, H, KAPPA, consistency=consistency)
     r = np.where(walls, R0 - d, np.inf)
-    found = np.full(m, np.nan)
-    for sub in itertools.product([False, True], repeat=3):
-        act = np.broadcast_to(np.array(sub), r.shape) & walls
-        R = truncated_sphere_radius(r, R0, h, active=act, consistency=consistency, multiplicity=2)
-        consistent = np.all((r < R[:, None]) == act, axis=1) & np.isfinite(R)
-        found = np.where(consistent & np.isnan(found), R, found)
-    ok = sol.solved
-    assert ok.mean() > 0.95
-    assert sol.R[ok] == pytest.approx(found[ok], rel=1e-12)
-    assert np.array_equal(sol.active[ok], (r < sol.R[:, None])[ok])
+    compared = 0
+    for k in range(m):
+        st = ref.solve_state(d[k], walls[k], R0, H, KAPPA, consistency)
+        if not sol.valid[k]:  # the package says impinged or no root: so must the reference
+            assert st.impinged or not np.isfinite(st.R), k
+            continue
+        assert not st.impinged, k
+        assert sol.R[k] == pytest.approx(st.R, rel=1e-11), k
+        clear = np.abs(r[k] - st.R) > 1e-12
+        assert np.array_equal(sol.active[k][clear], (r[k] < st.R)[clear]), k
+        compared += 1
+    assert compared > 0.8 * m
 
 
 def test_fixed_lateral_wall_activates_exactly_at_r_star():
@@ -299,3 +305,48 @@ def test_private_solver_handles_batches_with_mixed_contact_counts():
     single = [truncated_sphere_radius(x, R0, 0.03, multiplicity=2) for x in r]
     assert batch == pytest.approx(np.array(single), rel=1e-15)
     assert ts.CONSISTENCY_MODES == ("first_order", "exact")
+
+
+def proportional_path(rates, s_max, n):
+    return np.linspace(0.0, s_max, n)[:, None] * R0 * np.asarray(rates, float) / max(rates)
+
+
+def test_model_limit_extrapolates_beyond_the_data():
+    # 1:1:1, first order, derived by hand (test_fit_independent.triaxial_impingement_strain):
+    # R = sqrt(2) r in the cubic -8 R^3 + (18 + 6 h) r R^2 - 6 (1 + h) r^3 - 4 R0^3 = 0 gives
+    # r = R0 (7.5 + 1.5 h - 4 sqrt 2)^(-1/3); model_limit bisects to ~1e-12 of a step.
+    h = H / KAPPA
+    s_hand = 1.0 - (7.5 + 1.5 * h - 4 * np.sqrt(2)) ** (-1.0 / 3.0)
+    short = proportional_path((1, 1, 1), 0.05, 11)
+    inside = model_limit(short, [True] * 3, R0, H, KAPPA, extrapolate=False)
+    assert inside["strain"] is None
+    ext = model_limit(short, [True] * 3, R0, H, KAPPA)
+    full = model_limit(proportional_path((1, 1, 1), 0.3, 61), [True] * 3, R0, H, KAPPA)
+    assert ext["extrapolated"] and not full["extrapolated"]
+    assert ext["strain"] == pytest.approx(s_hand, abs=1e-9)
+    assert full["strain"] == pytest.approx(s_hand, abs=1e-9)
+    assert ext["reason"] == full["reason"] == "impingement"
+
+
+def test_model_limit_says_extrapolated_only_for_a_limit_on_the_continuation():
+    # unconfined uniaxial (one wall pair) never impinges: the continuation to 0.999 finds no
+    # limit, so no reported value is extrapolated
+    walls = [True, False, False]
+    uni = model_limit(proportional_path((1, 0, 0), 0.3, 61), walls, R0, H, KAPPA)
+    assert uni["strain"] is None and uni["extrapolated"] is False
+    assert uni["searched_to_strain"] == pytest.approx(0.999)
+    # a run that never moved has no direction to continue in
+    still = model_limit(np.zeros((3, 3)), [True] * 3, R0, H, KAPPA)
+    assert still["strain"] is None and still["extrapolated"] is False
+    assert still["searched_to_strain"] == 0.0
+    # without extrapolation the search ends with the data
+    short = proportional_path((1, 1, 1), 0.05, 11)
+    inside = model_limit(short, [True] * 3, R0, H, KAPPA, extrapolate=False)
+    assert inside["extrapolated"] is False and inside["searched_to_strain"] == pytest.approx(0.05)
+
+
+def test_engineering_strain_is_the_largest_closure_of_existing_walls():
+    # d = (0.1, 0.2, 0.3) mm on R0 = 0.5: 0.6 with all walls, 0.4 without the z pair
+    d = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])
+    assert engineering_strain(d, [True] * 3, R0).tolist() == pytest.approx([0.6, 0.0])
+    assert engineering_strain(d, [True, True, False], R0).tolist() == pytest.approx([0.4, 0.0])

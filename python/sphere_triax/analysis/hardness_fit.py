@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, stats
 
-from .truncated_sphere import StrainDependentHardness, wall_response
+from .truncated_sphere import StrainDependentHardness, engineering_strain, wall_response
 
 __all__ = [
     "CURVE_COLUMNS",
@@ -83,12 +83,38 @@ def _read_h5(path: Path) -> dict[str, np.ndarray]:
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a CSV curves file.
+
+    Lines starting with '#' are comments, except a '#' line that names every required column
+    before any other header: that is the header (numpy.savetxt writes it so).  Otherwise the
+    first non-comment line is the header.  Errors name the file and the line.
+    """
+    header: list[str] | None = None
+    rows: list[list[float]] = []
     with open(path, newline="") as fh:
-        rows = [row for row in csv.reader(fh) if row and any(c.strip() for c in row)]
-    if not rows:
+        for lineno, row in enumerate(csv.reader(fh), start=1):
+            cells = [c.strip() for c in row]
+            if not any(cells):
+                continue
+            if cells[0].startswith("#"):
+                names = [cells[0].lstrip("#").strip(), *cells[1:]]
+                if header is None and all(k in names for k in _REQUIRED):
+                    header = names
+                continue
+            if header is None:
+                header = cells
+                continue
+            if len(cells) != len(header):
+                raise ValueError(
+                    f"{path}: line {lineno}: {len(cells)} values, header has {len(header)}"
+                )
+            try:
+                rows.append([float(c) for c in cells])
+            except ValueError as e:
+                raise ValueError(f"{path}: line {lineno}: {e}") from None
+    if header is None:
         raise ValueError(f"{path}: empty file, expected a header line")
-    header = [c.strip().lstrip("#").strip() for c in rows[0]]
-    data = np.array([[float(c) for c in row] for row in rows[1:]], float).reshape(-1, len(header))
+    data = np.array(rows, float).reshape(-1, len(header))
     return {name: data[:, k] for k, name in enumerate(header)}
 
 
@@ -134,6 +160,10 @@ class Run:
     def from_curves(cls, curves: Curves, walls: Sequence[bool], name: str = "") -> Run:
         return cls(curves.d, curves.F, np.asarray(walls, bool), name)
 
+    def strain(self, R0: float) -> np.ndarray:
+        """Engineering strain max_i d_i / R0 over the existing wall pairs, per step."""
+        return engineering_strain(self.d, self.walls, R0)
+
 
 # --------------------------------------------------------------------------- model and points
 def predict_forces(run: Run, R0: float, kappa: float, H, consistency: str = "first_order"):
@@ -147,7 +177,7 @@ def fit_points(
     """(steps, 3) mask of the contacts that enter the fit (see the module docstring)."""
     in_range = np.logical_and.accumulate(solution.valid)
     if max_strain is not None:
-        in_range &= np.max(np.where(run.walls, run.d, 0.0), axis=-1) / R0 <= max_strain
+        in_range &= run.strain(R0) <= max_strain
     touching = solution.active | (run.F > force_tol)
     return run.walls[None, :] & in_range[:, None] & touching
 
@@ -172,7 +202,12 @@ def _masks(runs, R0, kappa, hardness, consistency, max_strain, force_tol):
 def _least_squares_with_points(
     runs, x0, make_hardness, R0, kappa, consistency, max_strain, force_tol, bounds
 ):
-    """Alternate least-squares solves (fixed point set) and point-set updates until stable."""
+    """Alternate least-squares solves (fixed point set) and point-set updates until stable.
+
+    Returns (solution, the point set that solution was computed on, converged): when the set
+    does not settle, the newer set is not returned, so that every count and RMS describes the
+    points of the final solve.
+    """
     x = np.asarray(x0, float)
     masks = _masks(runs, R0, kappa, make_hardness(x), consistency, max_strain, force_tol)
     for _ in range(_MAX_OUTER):
@@ -191,8 +226,8 @@ def _least_squares_with_points(
         new = _masks(runs, R0, kappa, make_hardness(x), consistency, max_strain, force_tol)
         if all(np.array_equal(a, b) for a, b in zip(new, masks, strict=True)):
             return sol, masks, True
-        masks = new
-    return sol, masks, False
+        solved_on, masks = masks, new
+    return sol, solved_on, False
 
 
 def _jacobian_stats(sol, confidence):
