@@ -5,7 +5,7 @@ STAMP := $(VENV)/.sphere-triax-setup
 OUT ?= results/default
 PYTEST_ARGS ?=
 
-.PHONY: setup run test lint ctest clean paper fig2
+.PHONY: setup run test lint ctest container-check clean paper fig2
 
 setup: $(STAMP)
 
@@ -23,6 +23,11 @@ test: setup
 
 ctest: setup
 	cmake -S . -B build -DPython3_EXECUTABLE=$(abspath $(BIN)/python) && ctest --test-dir build --output-on-failure
+
+# The Docker image (Debian trixie, DOLFINx 0.9) built and checked with a real engine: needs a
+# running dockerd (and root for the base image when it is missing); see containers/check.sh.
+container-check: setup
+	sh containers/check.sh
 
 clean:
 	rm -rf build results
