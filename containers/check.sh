@@ -10,7 +10,8 @@
 #
 # Exits non-zero when any step fails. Environment: DOCKER (client, default docker), IMAGE
 # (default sphere-triax), CACHE_VOLUME (form cache, default sphere-triax-cache), VENV
-# (default .venv, made by `make setup`), PYTEST_ARGS (extra arguments for the in-image pytest).
+# (default .venv, made by `make setup`), PYTEST_ARGS (extra words for the in-image pytest,
+# e.g. a test file or -x; no quoting).
 set -eu
 cd "$(dirname "$0")/.."
 
@@ -87,8 +88,13 @@ if not diff <= rtol:
 EOF
 
 step "running the test suite in the container"
-# shellcheck disable=SC2086  # PYTEST_ARGS is a list of words
-"$DOCKER" run --rm -v "$CACHE_VOLUME":/cache -w /src --entrypoint python3 "$IMAGE" \
-    -m pytest -q -p no:cacheprovider ${PYTEST_ARGS:-}
+# tests/analysis/test_table1.py reads the paper's values at this absolute path and skips
+# without them: mount it (read-only) where it exists, so that nothing is skipped for that.
+paper=/work/shared/paper
+paper_mount=
+[ -f "$paper/values.toml" ] && paper_mount="-v $paper:$paper:ro"
+# shellcheck disable=SC2086  # paper_mount and PYTEST_ARGS are lists of words
+"$DOCKER" run --rm -v "$CACHE_VOLUME":/cache $paper_mount -w /src --entrypoint python3 \
+    "$IMAGE" -m pytest -q -rs -p no:cacheprovider ${PYTEST_ARGS:-}
 
 step "passed"
