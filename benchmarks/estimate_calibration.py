@@ -22,8 +22,7 @@ from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
 MESHES = [
-    {"size": 0.25}, {"size": 0.15}, {"size": 0.12}, {"size": 0.1}, {"size": 0.08},
-    {"size": 0.06}, {"size": 0.05}, {"size": 0.04},
+    *({"size": h, "pole_size": h} for h in (0.25, 0.15, 0.12, 0.1, 0.08, 0.06, 0.05, 0.04)),
     {"size": 0.1, "pole_size": 0.04}, {"size": 0.08, "pole_size": 0.02},
     {"size": 0.1, "pole_size": 0.01}, {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1},
 ]  # fmt: skip

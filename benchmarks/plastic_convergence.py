@@ -35,7 +35,7 @@ def scene(loading: str, size: float, dstrain: float, degree: int):
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": ld,
-            "mesh": {"size": size, "degree": degree},
+            "mesh": {"size": size, "pole_size": size, "degree": degree},
             "output": {"field_interval": 0},
         }
     )

@@ -13,7 +13,7 @@ from sphere_triax.solver import ParticleProblem
 
 
 def _problem(**sections):
-    sections.setdefault("mesh", {"size": 0.25})
+    sections.setdefault("mesh", {"size": 0.25, "pole_size": 0.25})
     scene = scene_from_dict(sections)
     return ParticleProblem(scene, build_octant(scene))
 

@@ -21,7 +21,7 @@ from sphere_triax.cli import main
 from synthetic_runs import write_run
 from test_scene import BAD_SCENES
 
-OK = "[loading]\nfinal_strain = 0.02\nsteps = 1\n[mesh]\nsize = 0.25\n"
+OK = "[loading]\nfinal_strain = 0.02\nsteps = 1\n[mesh]\nsize = 0.25\npole_size = 0.25\n"
 
 
 def _workspace(root):

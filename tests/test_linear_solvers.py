@@ -19,7 +19,7 @@ def test_gamg_matches_mumps():
             {
                 "material": {"yield_stress": 100.0},
                 "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.04, "steps": 2},
-                "mesh": {"size": 0.15},
+                "mesh": {"size": 0.15, "pole_size": 0.15},
                 "solver": {"linear_solver": ls},
             }
         )

@@ -21,6 +21,7 @@ final_strain = 0.02
 steps = 2
 [mesh]
 size = 0.1
+pole_size = 0.1
 pole_size = 0.04
 """,
     "plastic": """
@@ -32,6 +33,7 @@ final_strain = 0.06
 steps = 3
 [mesh]
 size = 0.12
+pole_size = 0.12
 [output]
 field_interval = 1
 """,

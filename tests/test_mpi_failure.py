@@ -27,6 +27,7 @@ final_strain = 0.03
 steps = 3
 [mesh]
 size = 0.25
+pole_size = 0.25
 degree = 1
 [output]
 field_interval = 1

@@ -26,6 +26,7 @@ final_strain = 0.04
 steps = 2
 [mesh]
 size = 0.15
+pole_size = 0.15
 [output]
 field_interval = 1
 """

@@ -19,7 +19,7 @@ def _problem(**loading):
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": loading,
-            "mesh": {"size": 0.15},
+            "mesh": {"size": 0.15, "pole_size": 0.15},
             # tight tolerances: the quadratic tail must show over several iterations
             "solver": {"rtol": 1e-10, "atol": 1e-9},
         }

@@ -24,6 +24,7 @@ final_strain = {strain}
 steps = 1
 [mesh]
 size = 0.25
+pole_size = 0.25
 degree = 1
 [output]
 field_interval = 1

@@ -103,7 +103,7 @@ def _shell_lens(r: float, radius: float) -> float:
 def estimated_cells(scene: Scene) -> float:
     R = scene.particle.radius
     m = scene.mesh
-    h, hp, rp = m.size, m.resolved_pole_size(), min(m.pole_radius, R)
+    h, hp, rp = m.size, m.resolved_pole_size(), min(m.resolved_pole_radius(), R)
     volume = math.pi / 6 * R**3
     area = math.pi * R**2 / 2 + 3 * math.pi * R**2 / 4
     density = volume / h**3

@@ -74,8 +74,8 @@ def _pole_refinement(radius: float, scene: Scene) -> None:
     gmsh.model.mesh.field.setNumber(threshold, "InField", distance)
     gmsh.model.mesh.field.setNumber(threshold, "SizeMin", pole_size)
     gmsh.model.mesh.field.setNumber(threshold, "SizeMax", spec.size)
-    gmsh.model.mesh.field.setNumber(threshold, "DistMin", 0.25 * spec.pole_radius)
-    gmsh.model.mesh.field.setNumber(threshold, "DistMax", spec.pole_radius)
+    gmsh.model.mesh.field.setNumber(threshold, "DistMin", 0.25 * spec.resolved_pole_radius())
+    gmsh.model.mesh.field.setNumber(threshold, "DistMax", spec.resolved_pole_radius())
     gmsh.model.mesh.field.setAsBackgroundMesh(threshold)
     for opt in ("MeshSizeExtendFromBoundary", "MeshSizeFromPoints", "MeshSizeFromCurvature"):
         gmsh.option.setNumber(f"Mesh.{opt}", 0)

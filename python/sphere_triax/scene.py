@@ -101,12 +101,19 @@ class Mesh:
 
     size: float = 0.05  # mm, element size away from the poles
     degree: int = 2  # Lagrange degree of displacement (and of the geometry)
-    pole_size: float | None = None  # mm, element size at the poles of declared walls
-    pole_radius: float = 0.15  # mm, distance from a pole over which the size grows back
+    # Refinement at the poles of the declared walls, on by default: the first contact patch
+    # (radius ~R0 sqrt(2 strain), 0.07 mm at strain 0.01) must span several elements, or
+    # the walls of a 1:1:1 scene differ by 10 % there (issue 8 note). Defaults: size / 4
+    # within 0.25 pole_radius of the pole, growing linearly back to size at 3 size.
+    pole_size: float | None = None  # mm; None = size / 4
+    pole_radius: float | None = None  # mm; None = 3 size
     quadrature_degree: int | None = None  # None: 2 * degree - 1 (>= 2)
 
     def resolved_pole_size(self) -> float:
-        return self.size if self.pole_size is None else self.pole_size
+        return self.size / 4 if self.pole_size is None else self.pole_size
+
+    def resolved_pole_radius(self) -> float:
+        return 3 * self.size if self.pole_radius is None else self.pole_radius
 
     def resolved_quadrature_degree(self) -> int:
         if self.quadrature_degree is not None:
@@ -382,7 +389,7 @@ def _validate(scene: Scene) -> None:
         _fail("mesh.degree", f"must be 1, 2 or 3, got {me.degree}")
     if me.pole_size is not None and not 0 < me.pole_size <= me.size:
         _fail("mesh.pole_size", f"must be in (0, mesh.size], got {me.pole_size}")
-    if me.pole_radius <= 0:
+    if me.pole_radius is not None and me.pole_radius <= 0:
         _fail("mesh.pole_radius", f"must be > 0, got {me.pole_radius}")
     if me.quadrature_degree is not None and not 1 <= me.quadrature_degree <= 12:
         _fail("mesh.quadrature_degree", f"must be in [1, 12], got {me.quadrature_degree}")

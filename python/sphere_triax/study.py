@@ -85,7 +85,7 @@ def study_scenes(preset: str, materials=MATERIALS, loadings=LOADINGS) -> dict[st
                 {
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
-                    "mesh": {"size": p.mesh_size},
+                    "mesh": {"size": p.mesh_size, "pole_size": p.mesh_size},
                     "solver": {"max_strain_increment": p.strain_step},
                     "output": {"field_interval": p.field_interval},
                 }

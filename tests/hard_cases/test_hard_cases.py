@@ -31,7 +31,7 @@ def scene(material=None, mesh=None, **loading):
         {
             "material": {"yield_stress": SY, "poisson": NU, **(material or {})},
             "loading": loading,
-            "mesh": {"size": 0.12, **(mesh or {})},
+            "mesh": {"size": 0.12, "pole_size": 0.12, **(mesh or {})},
         }
     )
 
@@ -121,7 +121,7 @@ def test_case04_single_step_to_strain_01():
         {
             "material": {"yield_stress": SY, "poisson": NU},
             "loading": {**uni, "output_strains": [0.1]},
-            "mesh": {"size": 0.12},
+            "mesh": {"size": 0.12, "pole_size": 0.12},
             "solver": {"max_newton_iterations": 6},
         }
     )
@@ -194,7 +194,7 @@ def test_case07_penalty_scaling(factor):
                 {
                     "material": {"yield_stress": SY, "poisson": NU},
                     "loading": loading,
-                    "mesh": {"size": 0.12},
+                    "mesh": {"size": 0.12, "pole_size": 0.12},
                     "contact": {"penalty_factor": 100.0 * f},
                 }
             )
@@ -253,7 +253,8 @@ def test_case11_deep_triaxial_np2_equals_np1(tmp_path):
     to 1e-8 relative (Newton converged to 1e-10; the partitions differ by round-off)."""
     (tmp_path / "s.toml").write_text(
         "[material]\nyield_stress = 100.0\npoisson = 0.4\n[loading]\nrates = [1.0, 1.0, 1.0]\n"
-        "final_strain = 0.22\nsteps = 11\n[mesh]\nsize = 0.12\n[output]\nfield_interval = 0\n"
+        "final_strain = 0.22\nsteps = 11\n[mesh]\nsize = 0.12\npole_size = 0.12\n"
+        "[output]\nfield_interval = 0\n"
     )
     cli = [str(VENV_BIN / "sphere-triax")]
     for n, out in ((1, "a"), (2, "b")):
