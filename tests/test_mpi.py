@@ -21,8 +21,24 @@ final_strain = 0.02
 steps = 2
 [mesh]
 size = 0.1
-pole_size = 0.1
 pole_size = 0.04
+""",
+    "richardson": """
+[material]
+yield_stress = 100.0
+[loading]
+rates = [0.0, 0.0, 1.0]
+walls = ["z"]
+final_strain = 0.04
+steps = 2
+[mesh]
+size = 0.15
+pole_size = 0.05
+[solver]
+max_strain_increment = 0.01
+richardson = true
+[output]
+field_interval = 1
 """,
     "plastic": """
 [material]
@@ -61,7 +77,9 @@ def test_np1_equals_np2(tmp_path, name):
     _run([*mpirun(), "-n", "2", *cli, "run", str(scene), "--out", "np2", "-q"], tmp_path)
     a, b = _curves(tmp_path / "np1" / "curves.csv"), _curves(tmp_path / "np2" / "curves.csv")
     assert a.shape == b.shape and a.size > 1
-    for col in ("F_x", "F_y", "F_z", "volume_ratio", "plastic_volume_fraction"):
+    estimates = ("F_z_est", "F_z_err") if name == "richardson" else ()
+    assert set(estimates) <= set(a.dtype.names) and a.dtype.names == b.dtype.names
+    for col in ("F_x", "F_y", "F_z", "volume_ratio", "plastic_volume_fraction", *estimates):
         scale = max(np.abs(a[col]).max(), 1e-300)
         # Newton stops at a residual of 1e-6 N (forces ~1e-9 relative), far below 1e-8
         assert np.abs(a[col] - b[col]).max() <= 1e-8 * scale, col
