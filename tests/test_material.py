@@ -124,3 +124,21 @@ def test_elastic_unloading_after_yield_is_linear_in_b():
     F = isochoric_stretch(1.04)
     be = F @ G_frozen @ F.T
     assert np.allclose(tau, MU * (be - np.trace(be) / 3 * np.eye(3)), atol=1e-9)
+
+
+@pytest.mark.parametrize("measure", ["kirchhoff", "cauchy"])
+def test_yield_measure_bounds_the_named_stress(measure):
+    """Compression with volume loss, F = diag(0.93, 0.99, 0.99) (J = 0.9115), loaded in 20
+    steps (proportional: the return is exact): the von Mises value of the named stress sits
+    on sy, i.e. tau's at sy (Kirchhoff) or at J sy (Cauchy, sigma = tau / J)."""
+    law = J2Plasticity(NeoHookean(E, NU), SY, yield_measure=measure)
+    p = Point(law)
+    for t in np.linspace(0.0, 1.0, 21)[1:]:
+        F = np.diag([1 - 0.07 * t, 1 - 0.01 * t, 1 - 0.01 * t])
+        tau = p.stress(F)
+        p.commit()
+    J = np.linalg.det(F)
+    assert J < 0.92
+    expected = SY * (J if measure == "cauchy" else 1.0)
+    assert von_mises(tau) == pytest.approx(expected, rel=1e-10)
+    assert von_mises(tau / J) == pytest.approx(SY / J if measure == "kirchhoff" else SY, rel=1e-10)

@@ -108,10 +108,20 @@ class J2Plasticity:
     elastic: NeoHookean
     yield_stress: float
     symbols: dict | None = field(default=None, compare=False, repr=False)  # "sy"
+    #: "kirchhoff": |dev tau| <= sqrt(2/3) sy (Simo's choice); "cauchy": |dev sigma| <= ...
+    #: with sigma = tau / J, i.e. the Kirchhoff radius scaled by J (weaker under pressure).
+    yield_measure: str = "kirchhoff"
 
     def __post_init__(self):
         if self.yield_stress <= 0:
             raise ValueError(f"yield_stress must be > 0, got {self.yield_stress}")
+        if self.yield_measure not in ("kirchhoff", "cauchy"):
+            raise ValueError(f"yield_measure must be kirchhoff or cauchy: {self.yield_measure}")
+
+    def yield_radius(self, F):
+        """Radius of the yield surface for the Kirchhoff deviator at F (MPa)."""
+        radius = _SQRT_2_3 * self.sy
+        return radius * ufl.det(F) if self.yield_measure == "cauchy" else radius
 
     @property
     def sy(self):
@@ -124,13 +134,13 @@ class J2Plasticity:
         # |s_tr| is 0 in the undeformed state: the tiny regularisation keeps s_tr/|s_tr| and
         # its derivative finite there; it is 1e-12 of mu, far below any yield stress.
         norm = ufl.sqrt(ufl.inner(s_tr, s_tr) + (1e-12 * mu) ** 2)
-        f_tr = norm - _SQRT_2_3 * self.sy
+        f_tr = norm - self.yield_radius(F)
         return be_tr, s_tr, norm, f_tr
 
     def deviator(self, F, G):
         """Return-mapped Kirchhoff deviator s at F, given the previous plastic metric G."""
         _, s_tr, norm, f_tr = self._trial(F, G)
-        return ufl.conditional(ufl.gt(f_tr, 0.0), _SQRT_2_3 * self.sy / norm, 1.0) * s_tr
+        return ufl.conditional(ufl.gt(f_tr, 0.0), self.yield_radius(F) / norm, 1.0) * s_tr
 
     def kirchhoff(self, F, G):
         J = ufl.det(F)
@@ -163,7 +173,7 @@ class J2Plasticity:
             Fk = F_start + (k / substeps) * (F - F_start)
             be_tr, s_tr, norm, f_tr = self._trial(Fk, G)
             Ie = ufl.tr(be_tr) / 3.0
-            s = ufl.conditional(ufl.gt(f_tr, 0.0), _SQRT_2_3 * self.sy / norm, 1.0) * s_tr
+            s = ufl.conditional(ufl.gt(f_tr, 0.0), self.yield_radius(Fk) / norm, 1.0) * s_tr
             eps_p = eps_p + _SQRT_2_3 * ufl.max_value(f_tr, 0.0) / (2.0 * mu * Ie)
             be = s / mu + Ie * ufl.Identity(3)
             Fk_inv = ufl.inv(Fk)
@@ -202,4 +212,4 @@ def material_from_scene(scene, symbols: dict | None = None) -> NeoHookean | J2Pl
     elastic = NeoHookean(scene.material.young, scene.material.poisson, symbols)
     if scene.material.yield_stress is None:
         return elastic
-    return J2Plasticity(elastic, scene.material.yield_stress, symbols)
+    return J2Plasticity(elastic, scene.material.yield_stress, symbols, scene.material.yield_measure)

@@ -38,6 +38,9 @@ class Material:
     young: float = 10000.0  # MPa
     poisson: float = 0.3
     yield_stress: float | None = None  # MPa; None = purely elastic scene
+    # Which stress the von Mises criterion bounds: Kirchhoff tau (Simo's choice, default)
+    # or Cauchy sigma = tau / J (the paper says only "von Mises").
+    yield_measure: str = "kirchhoff"
 
 
 @dataclass(frozen=True)
@@ -335,6 +338,8 @@ def _validate(scene: Scene) -> None:
         _fail("material.young", f"must be > 0, got {m.young}")
     if not -1.0 < m.poisson < 0.5:
         _fail("material.poisson", f"must be in (-1, 0.5), got {m.poisson}")
+    if m.yield_measure not in ("kirchhoff", "cauchy"):
+        _fail("material.yield_measure", f"must be 'kirchhoff' or 'cauchy', got {m.yield_measure!r}")
     if m.yield_stress is not None and m.yield_stress <= 0:
         _fail("material.yield_stress", f"must be > 0, got {m.yield_stress}")
     if len(ld.rates) != 3:
