@@ -1,7 +1,8 @@
 """Regression against the paper: Table 1 (H for the four materials) at the CI preset.
 
 Runs ``sphere-triax study ci`` (4 materials x 4 proportional triaxial loadings, 0.12 mm
-elements, strain steps 0.02) under ``mpirun -n 2`` and fits H per material.
+elements, strain steps 0.02 with Richardson extrapolation from 0.04 and 0.02 sub-steps)
+under ``mpirun -n 2`` and fits H per material to the extrapolated forces.
 """
 
 from __future__ import annotations
@@ -27,8 +28,11 @@ pytestmark = pytest.mark.mpi
 #     (100, 0.4): 3.33 % + 0.92 % = 4.26 % -> 4.5 %
 #     (200, 0.3): 1.84 % + 0.61 % = 2.45 % -> 2.5 %
 #     (200, 0.4): 3.23 % + 1.16 % = 4.40 % -> 4.5 %
-# The CI run is deterministic; the slack above its measured deviation (-3.70, -4.23, -2.44,
-# -4.36 %) is only the rounding: a change that moves H_ci by more than that fails here.
+# Those presets were plain runs. The CI preset now extrapolates the load step (Richardson):
+# measured +1.60, +2.31, +1.46, +1.38 % (the plain CI runs after the step-control change gave
+# -3.3 to -3.9 %, before it -2.44 to -4.36 %). The tolerance is kept as derived above, not
+# re-fitted to the new numbers; it tightens once the paper preset is rerun with the same
+# methods and d_paper, d_coarse are measured again.
 TOLERANCE = {
     (100.0, 0.3): 0.040,
     (100.0, 0.4): 0.045,

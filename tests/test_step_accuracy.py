@@ -82,7 +82,9 @@ def test_elastic_scene_has_no_load_step_error(shared_tmp):
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.004,
                         "steps": 2},
             "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {"max_strain_increment": 0.002, "richardson": True},
+            # tight Newton tolerances: the claim is about the load path, not Newton
+            "solver": {"max_strain_increment": 0.002, "richardson": True, "rtol": 1e-12,
+                       "atol": 1e-11},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip

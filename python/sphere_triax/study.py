@@ -55,11 +55,12 @@ def final_strain(rates, yield_stress, poisson, step, radius=0.5, young=1.0e4) ->
 class Preset:
     mesh_size: float
     strain_step: float  # reported increment, also the largest sub-step
+    richardson: bool = False  # solver.richardson: the fit uses the extrapolated forces
     field_interval: int = 0
 
 
 PRESETS = {
-    "ci": Preset(mesh_size=0.12, strain_step=0.02),
+    "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True),
     "medium": Preset(mesh_size=0.08, strain_step=0.01),
     "paper": Preset(mesh_size=0.05, strain_step=0.01),
 }
@@ -86,7 +87,7 @@ def study_scenes(preset: str, materials=MATERIALS, loadings=LOADINGS) -> dict[st
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
                     "mesh": {"size": p.mesh_size, "pole_size": p.mesh_size},
-                    "solver": {"max_strain_increment": p.strain_step},
+                    "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
                     "output": {"field_interval": p.field_interval},
                 }
             )
