@@ -29,8 +29,8 @@ pytestmark = pytest.mark.mpi
 #     (200, 0.3): 1.84 % + 0.61 % = 2.45 % -> 2.5 %
 #     (200, 0.4): 3.23 % + 1.16 % = 4.40 % -> 4.5 %
 # Those presets were plain runs. The CI preset now extrapolates the load step (Richardson):
-# measured +1.60, +2.31, +1.46, +1.38 % (the plain CI runs after the step-control change gave
-# -3.3 to -3.9 %, before it -2.44 to -4.36 %). The tolerance is kept as derived above, not
+# measured +1.60, +2.31, +1.46, +1.38 % (plain runs: -3.70, -4.23, -2.44, -4.36 % before the
+# step-control change, sy 200 nu 0.3 at -3.46 % after it). The tolerance is kept as above, not
 # re-fitted to the new numbers; it tightens once the paper preset is rerun with the same
 # methods and d_paper, d_coarse are measured again.
 TOLERANCE = {
