@@ -97,7 +97,7 @@ def _parser() -> argparse.ArgumentParser:
         help="also fit runs that did not complete (table1.md lists them)",
     )
     study = sub.add_parser("study", help="run the Table 1 matrix at a preset, then fit")
-    study.add_argument("preset", choices=("ci", "medium", "paper"))
+    study.add_argument("preset", choices=("ci", "reference", "paper"))
     study.add_argument("--out", type=Path, required=True)
     study.add_argument("--quiet", "-q", action="store_true")
     return p

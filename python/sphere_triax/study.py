@@ -16,6 +16,7 @@ resumed by running the same command.
 Presets trade accuracy for time (see benchmarks/results/):
 
 - ``ci``: 0.12 mm elements, strain steps of 0.02 (minutes on 2 cores; the regression test)
+- ``reference``: 0.08 mm elements, strain steps of 0.01 (formerly ``medium``)
 - ``paper``: 0.05 mm elements, strain steps of 0.01 (the reported Table 1)
 """
 
@@ -56,7 +57,7 @@ class Preset:
 
 PRESETS = {
     "ci": Preset(mesh_size=0.12, strain_step=0.02),
-    "medium": Preset(mesh_size=0.08, strain_step=0.01),
+    "reference": Preset(mesh_size=0.08, strain_step=0.01),  # formerly "medium"
     "paper": Preset(mesh_size=0.05, strain_step=0.01),
 }
 
