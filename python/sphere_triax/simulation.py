@@ -81,6 +81,7 @@ def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None):
         writer.write_curves(outcome.records, "running", time.perf_counter() - t0)
 
     outcome = run_loading(problem, on_record, refine=refine)
+    outcome.timings = dict(problem.timings)  # the companion's problem is not returned
     if writer is not None:
         last = outcome.records[-1]
         writer.write_fields(last.step, last.time, last=True)

@@ -60,6 +60,9 @@ class RunOutcome:
     records: list[StepRecord] = field(default_factory=list)
     #: the run at twice the sub-step that a Richardson run extrapolates from (else None)
     companion: RunOutcome | None = None
+    #: seconds in residual / jacobian assembly, SNES solves, history updates (this rank's
+    #: ParticleProblem.timings at the end of this run; the companion has its own)
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
