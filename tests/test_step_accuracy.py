@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sphere_triax.scene import scene_from_dict
+from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
 
 STRAIN = 0.06  # uniaxial, one wall, well into the plastic stage (yield ~0.001)
@@ -87,6 +87,8 @@ def test_elastic_scene_has_no_load_step_error(shared_tmp):
     )  # fmt: skip
     outcome, _ = simulate(scene, shared_tmp / "out")
     r = outcome.records[-1]
+    # the folder records the scene as given (not its fine run at 2h refined twice)
+    assert load_scene(shared_tmp / "out" / "scene.toml") == scene
     assert r.force[2] > 1.0
     assert np.all(np.abs(r.force_error) <= 1e-8 * r.force[2] + 1e-12)
     csv = np.genfromtxt(shared_tmp / "out" / "curves.csv", delimiter=",", names=True)

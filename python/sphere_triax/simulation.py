@@ -41,8 +41,10 @@ def simulate(
         coarse_scene = dataclasses.replace(scene, solver=solver)
         log.info("Richardson: the run at twice the sub-step first")
         coarse, _ = _simulate(coarse_scene, None, comm, extra_options, refine=1)
-        scene = dataclasses.replace(scene, solver=dataclasses.replace(solver, richardson=True))
-        outcome, problem = _simulate(scene, out_dir, comm, extra_options, refine=2, coarse=coarse)
+        fine = dataclasses.replace(scene, solver=dataclasses.replace(solver, richardson=True))
+        outcome, problem = _simulate(
+            fine, out_dir, comm, extra_options, refine=2, coarse=coarse, written=scene
+        )
         outcome.companion = coarse
         return outcome, problem
     return _simulate(scene, out_dir, comm, extra_options)
@@ -59,7 +61,9 @@ def _attach_estimate(record, coarse: RunOutcome | None) -> None:
     record.force_error = record.force_estimate - record.force
 
 
-def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None):
+def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None, written=None):
+    """``written``: the scene the result folder records (the user's, when ``scene`` is its
+    Richardson fine run at 2h refined twice), so that its scene.toml loads to the same run."""
     t0 = time.perf_counter()
     octant = build_octant(scene, comm)
     problem = ParticleProblem(scene, octant, extra_options)
@@ -71,7 +75,7 @@ def _simulate(scene, out_dir, comm, extra_options, refine=1, coarse=None):
         "elastoplastic" if scene.plastic else "elastic",
         problem.walls.penalty.value,
     )
-    writer = RunWriter(out_dir, scene, problem, comm) if out_dir is not None else None
+    writer = RunWriter(out_dir, written or scene, problem, comm) if out_dir is not None else None
 
     def on_record(record, outcome):
         _attach_estimate(record, coarse)
