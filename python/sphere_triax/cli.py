@@ -4,6 +4,7 @@
     sphere-triax check SCENE.toml               validate a scene, print it resolved + estimate
     sphere-triax fit RUN_DIR... --out DIR       hardness fits, Table 1, Fig. 3, DEM parameters
     sphere-triax study PRESET --out DIR         the Table 1 matrix (resumable), then fit
+    sphere-triax study SWEEP.toml --out DIR     a sweep: the accuracy-vs-time front (resumable)
 
 Errors end every process with one line on stderr, never a traceback:
 
@@ -22,6 +23,7 @@ import argparse
 import dataclasses
 import logging
 import os
+import shlex
 import sys
 import time
 import traceback
@@ -31,6 +33,7 @@ from sphere_triax import __version__
 from sphere_triax.files import OutputError
 from sphere_triax.run_folder import RunFolderError
 from sphere_triax.scene import SceneError, check_petsc_option_name, load_scene
+from sphere_triax.sweep import SweepError
 
 EXIT_FAILURE = 1
 EXIT_USER_ERROR = 2
@@ -40,7 +43,7 @@ class UsageError(ValueError):
     """A user error found by the command line itself (one line)."""
 
 
-USER_ERRORS = (UsageError, SceneError, RunFolderError)
+USER_ERRORS = (UsageError, SceneError, RunFolderError, SweepError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -96,10 +99,27 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also fit runs that did not complete (table1.md lists them)",
     )
-    study = sub.add_parser("study", help="run the Table 1 matrix at a preset, then fit")
-    study.add_argument("preset", choices=("ci", "reference", "paper"))
+    study = sub.add_parser(
+        "study", help="the Table 1 matrix at a preset, then fit; or a sweep file: the front"
+    )
+    study.add_argument(
+        "preset", metavar="PRESET|SWEEP.toml", help="ci, reference, paper, or a sweep file"
+    )
     study.add_argument("--out", type=Path, required=True)
     study.add_argument("--quiet", "-q", action="store_true")
+    sweep = study.add_argument_group("sweep files only")
+    sweep.add_argument(
+        "--only", nargs="+", metavar="NAME", help="only these points, loadings or point/loading"
+    )
+    sweep.add_argument("--part", metavar="K/N", help="every N-th run, from the K-th")
+    sweep.add_argument(
+        "--results", type=Path, help="also copy front.md, front.json, front.png there"
+    )
+    sweep.add_argument("--np", type=int, default=1, help="MPI processes per run (default 1)")
+    sweep.add_argument(
+        "--dry-run", action="store_true", help="list the runs, done or not, and their estimates"
+    )
+    sweep.add_argument("--force", action="store_true", help="run scenes beyond the size limits")
     return p
 
 
@@ -232,6 +252,105 @@ def _fit_command(args, comm) -> int:
 
 
 def _study(args, comm) -> int:
+    from sphere_triax.study import PRESETS
+
+    if args.preset in PRESETS:
+        given = {
+            "--only": args.only,
+            "--part": args.part,
+            "--results": args.results,
+            "--np": args.np != 1,
+            "--dry-run": args.dry_run,
+            "--force": args.force,
+        }
+        misplaced = [k for k, v in given.items() if v]
+        if misplaced:
+            raise UsageError(f"study {args.preset}: {', '.join(misplaced)}: only for a sweep file")
+        return _study_preset(args, comm)
+    if args.preset.endswith(".toml"):
+        return _sweep(args, comm)
+    raise UsageError(
+        f"study {args.preset}: neither a preset ({', '.join(PRESETS)}) nor a .toml sweep file"
+    )
+
+
+def _estimated_seconds(scene) -> float:
+    """The estimate of every run a scene makes (Richardson: also the one at 2h)."""
+    from sphere_triax.estimate import estimate
+
+    seconds = estimate(scene).seconds
+    if scene.solver.richardson:
+        h = 2 * scene.solver.max_strain_increment
+        solver = dataclasses.replace(scene.solver, richardson=False, max_strain_increment=h)
+        seconds += estimate(dataclasses.replace(scene, solver=solver)).seconds
+    return seconds
+
+
+def _prepare_sweep(args):
+    from sphere_triax.estimate import estimate, physical_memory_mb
+    from sphere_triax.run_folder import check_writable
+    from sphere_triax.sweep import load_sweep, mpirun_command, select
+
+    if args.np < 1:
+        raise UsageError(f"--np {args.np}: must be >= 1")
+    if args.np > 1 and mpirun_command() is None:
+        raise UsageError(f"--np {args.np}: no mpirun found beside {sys.executable} or on PATH")
+    sweep = load_sweep(args.preset)
+    runs = select(sweep, args.only or (), args.part)
+    memory = physical_memory_mb()
+    for r in runs:
+        reasons = estimate(r.scene).beyond_limits(memory)
+        if reasons and not args.force:
+            raise UsageError(
+                f"{args.preset}: {r.name}: too big to run (estimated: {'; '.join(reasons)}); "
+                "give --force to run it anyway"
+            )
+    check_writable(args.out)
+    if args.results is not None:
+        check_writable(args.results, "--results")
+    return sweep, runs
+
+
+def _sweep(args, comm) -> int:
+    """A sweep file: every run not done yet, one process each, then the front."""
+    if comm.size > 1:
+        raise UsageError(
+            "study SWEEP.toml: start a sweep as one process (each run is a process of its "
+            "own; --np N runs each on N MPI processes)"
+        )
+    from sphere_triax.estimate import estimate
+    from sphere_triax.front import write_front
+    from sphere_triax.sweep import is_done, run_sweep
+
+    sweep, runs = _prepare_sweep(args)
+    if args.dry_run:
+        todo = 0.0
+        for r in runs:
+            done = is_done(args.out, r)
+            seconds = _estimated_seconds(r.scene)
+            todo += 0.0 if done else seconds
+            print(
+                f"{r.name}: {'done' if done else 'to run'}, ~{estimate(r.scene).dofs} dofs, "
+                f"~{seconds:.0f} s estimated (one process)"
+            )
+        print(f"{len(runs)} runs selected; ~{todo / 3600:.2f} h estimated for those to run")
+        return 0
+    progress = run_sweep(args.out, runs, args.np, echo=lambda s: print(s, flush=True))
+    command = "sphere-triax " + shlex.join(args.argv)
+    front, text = write_front(sweep, args.out, command, args.results)
+    if not args.quiet:
+        print(text, end="")
+    done = sum(res.completed for res in front.runs.values())
+    where = f" (copied to {args.results})" if args.results else ""
+    print(
+        f"sweep: {len(progress.ran)} runs made, {len(progress.skipped)} done earlier, "
+        f"{len(progress.failed)} did not complete; {done} of {len(front.runs)} runs of the "
+        f"sweep completed; front in {args.out}/front.md, front.png{where}"
+    )
+    return EXIT_FAILURE if progress.failed else 0
+
+
+def _study_preset(args, comm) -> int:
     from sphere_triax.run_folder import check_writable
     from sphere_triax.simulation import simulate
     from sphere_triax.study import is_done, study_scenes
@@ -291,6 +410,7 @@ def main(argv: list[str] | None = None) -> int:
     comm = MPI.COMM_WORLD
     try:
         args = _parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)
         return COMMANDS[args.command](args, comm)
     except USER_ERRORS as e:  # raised on every rank alike
         if comm.rank == 0:

@@ -1,0 +1,550 @@
+"""A sweep: points (scene overrides) x loadings, one standard run folder each, resumable.
+
+    sphere-triax study SWEEP.toml --out DIR [--only NAME...] [--part K/N] [--np N]
+
+The sweep file (benchmarks/front.toml is the real one)::
+
+    base = "scene.toml"            # a scene relative to this file, or a [base] table;
+                                   # no [loading]: the loadings and strains below set it
+    [sweep]                        # optional
+    strains = [0.05, 0.1, 0.15]    # the checked strains: every run reports exactly these
+    model_hardness = 182.2         # MPa, H of the analytic point (default: the paper's
+                                   # Table 1 H of the material, else 1.8 sy)
+    reference = "NAME"             # the point the reference is built on (default: finest)
+    [loadings]                     # rates and walls
+    uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}
+    "1:1:1" = {rates = [1.0, 1.0, 1.0]}
+    [[point]]                      # scene overrides "section.key"; name optional
+    name = "fine"
+    "mesh.size" = 0.05
+    [[grid]]                       # every combination of its axes; "a,b" zips two keys
+    "mesh.size,mesh.pole_size" = [[0.1, 0.025], [0.08, 0.02]]
+    "solver.max_strain_increment" = [0.01, 0.005]
+
+Each (point, loading) runs in a process of its own (``python -m sphere_triax.sweep
+FOLDER``, under ``mpirun -n N`` with ``--np N``) into DIR/runs/POINT/LOADING/, a standard
+result folder, plus ``sweep.json`` (what the run cost: wall time, Newton iterations of every
+run it made, the time split, peak memory) and ``sweep.log``. One process per run gives each
+run its own peak memory and keeps a crash from ending the sweep. A run whose folder holds a
+completed run.json of the same resolved scene and its sweep.json is skipped, so a sweep is
+resumed by running the same command, and can be run in parts (``--part k/n``, ``--only``).
+This module never imports DOLFINx outside the worker.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import datetime
+import itertools
+import json
+import logging
+import math
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sphere_triax.files import atomic_write_text
+from sphere_triax.scene import Scene, SceneError, load_scene, scene_from_dict, scene_to_toml
+
+CHECKED_STRAINS = (0.05, 0.10, 0.15)
+INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
+TOP_KEYS = ("sweep", "base", "loadings", "point", "grid")
+SWEEP_KEYS = ("strains", "model_hardness", "reference")
+LOADING_KEYS = ("rates", "walls")
+SECTIONS = tuple(f.name for f in dataclasses.fields(Scene))
+MAX_SWEEP_BYTES = 1_000_000
+MAX_RUNS = 10_000
+#: short names of the usual axes in derived point names (h0.08_de0.005)
+SHORT = {
+    "mesh.size": "h",
+    "mesh.pole_size": "pole",
+    "mesh.pole_radius": "polerad",
+    "mesh.degree": "P",
+    "mesh.quadrature_degree": "q",
+    "solver.max_strain_increment": "de",
+    "solver.constitutive_substeps": "sub",
+    "solver.richardson": "rich",
+    "solver.linear_solver": "",
+    "contact.penalty_factor": "pen",
+}
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}\Z")
+_LOADING_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9:._+-]{0,99}\Z")
+
+
+class SweepError(ValueError):
+    """A user error in a sweep file or a selection: one line naming the file and key."""
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One (point, loading): its resolved scene and its folder (relative to --out)."""
+
+    point: str
+    loading: str
+    scene: Scene
+    folder: Path
+
+    @property
+    def name(self) -> str:
+        return f"{self.point}/{self.loading}"
+
+
+@dataclass(frozen=True)
+class Sweep:
+    path: Path
+    strains: tuple[float, ...]
+    loadings: dict[str, dict[str, Any]]
+    points: dict[str, dict[str, Any]]  # name -> overrides {"section.key": value}
+    runs: tuple[SweepRun, ...]  # point-major, in the file's order
+    model_hardness: float | None
+    reference: str | None
+
+    def runs_of(self, loading: str) -> list[SweepRun]:
+        return [r for r in self.runs if r.loading == loading]
+
+
+# ------------------------------------------------------------------------------ reading
+def _read_toml(path: Path, what: str) -> dict[str, Any]:
+    if not path.is_file():
+        raise SweepError(f"{path}: {what} not found")
+    try:
+        if path.stat().st_size > MAX_SWEEP_BYTES:
+            raise SweepError(f"{path}: too large for a {what} (a TOML text)")
+        text = path.read_bytes().decode("utf-8")
+        return tomllib.loads(text)
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read the {what} ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise SweepError(f"{path}: not UTF-8 text; a {what} is a TOML file") from None
+    except (tomllib.TOMLDecodeError, RecursionError, ValueError) as e:
+        reason = " ".join(str(e).split()) or type(e).__name__
+        raise SweepError(f"{path}: not valid TOML ({reason})") from None
+
+
+def _fail(path: Path, key: str, problem: str):
+    raise SweepError(f"{path}: {key}: {problem}")
+
+
+def _number(path, key, v, positive=True) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        _fail(path, key, f"must be a number, got {v!r}")
+    if positive and v <= 0:
+        _fail(path, key, f"must be > 0, got {v!r}")
+    return float(v)
+
+
+def _strains(path: Path, value: Any) -> tuple[float, ...]:
+    if not isinstance(value, list) or not value:
+        _fail(path, "sweep.strains", "must be a non-empty list of strains")
+    st = tuple(_number(path, f"sweep.strains[{i}]", v) for i, v in enumerate(value))
+    if any(b <= a for a, b in itertools.pairwise(st)) or st[-1] >= 1:
+        _fail(path, "sweep.strains", f"must increase strictly and stay below 1, got {list(st)}")
+    return st
+
+
+def _flatten(path: Path, where: str, table: dict[str, Any]) -> dict[str, Any]:
+    """Overrides as {"section.key": value}; a nested [section] table is accepted too."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if "." not in key and key in SECTIONS and isinstance(value, dict):
+            items = {f"{key}.{k}": v for k, v in value.items()}
+        else:
+            items = {key: value}
+        for k, v in items.items():
+            section, dot, name = k.partition(".")
+            if not dot or not name or section not in SECTIONS:
+                _fail(
+                    path,
+                    f"{where}: {k}",
+                    f"write a scene key as section.key ({', '.join(SECTIONS)})",
+                )
+            if section == "loading":
+                _fail(path, f"{where}: {k}", "loadings are declared in [loadings]")
+            out[k] = v
+    return out
+
+
+def _value_text(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, list):
+        return "-".join(_value_text(x) for x in v)
+    return str(v)
+
+
+def point_name(overrides: dict[str, Any]) -> str:
+    """A folder name from the overrides, e.g. ``h0.08_de0.005``; ``base`` for none."""
+    parts = []
+    for key, value in overrides.items():
+        short = SHORT.get(key, key.split(".")[-1])
+        if isinstance(value, bool):
+            parts.append(short if value else f"no{short}")
+        else:
+            parts.append(f"{short}{_value_text(value)}")
+    return "_".join(parts) or "base"
+
+
+def _grid_points(path: Path, index: int, grid: Any) -> list[dict[str, Any]]:
+    where = f"grid[{index}]"
+    if not isinstance(grid, dict) or not grid:
+        _fail(path, where, 'must be a table of axes: "section.key" = [values]')
+    axes = []
+    for key, values in grid.items():
+        keys = [k.strip() for k in key.split(",")]
+        if not isinstance(values, list) or not values:
+            _fail(path, f"{where}: {key}", "must be a non-empty list of values")
+        if len(keys) > 1:
+            for v in values:
+                if not isinstance(v, list) or len(v) != len(keys):
+                    _fail(path, f"{where}: {key}", f"each value must list {len(keys)} values")
+            axes.append([dict(zip(keys, v, strict=True)) for v in values])
+        else:
+            axes.append([{keys[0]: v} for v in values])
+    return [
+        _flatten(path, where, {k: v for part in combo for k, v in part.items()})
+        for combo in itertools.product(*axes)
+    ]
+
+
+def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    declared: list[tuple[str | None, dict[str, Any]]] = []
+    points = data.get("point", [])
+    points = [points] if isinstance(points, dict) else points
+    if not isinstance(points, list):
+        _fail(path, "point", "must be [[point]] tables")
+    for i, p in enumerate(points):
+        if not isinstance(p, dict):
+            _fail(path, f"point[{i}]", "must be a table of scene overrides")
+        name = p.get("name")
+        if name is not None and not isinstance(name, str):
+            _fail(path, f"point[{i}].name", f"must be a string, got {name!r}")
+        rest = {k: v for k, v in p.items() if k != "name"}
+        declared.append((name, _flatten(path, f"point[{i}]", rest)))
+    grids = data.get("grid", [])
+    grids = [grids] if isinstance(grids, dict) else grids
+    if not isinstance(grids, list):
+        _fail(path, "grid", "must be [grid] or [[grid]] tables")
+    for i, g in enumerate(grids):
+        declared += [(None, o) for o in _grid_points(path, i, g)]
+    if not declared:
+        raise SweepError(f"{path}: declares no point ([[point]] or [grid])")
+    out: dict[str, dict[str, Any]] = {}
+    for name, overrides in declared:
+        name = name if name is not None else point_name(overrides)
+        if not _NAME.match(name):
+            raise SweepError(
+                f"{path}: point name {name!r}: use letters, digits and ._+- (at most 100); "
+                "give the point a name"
+            )
+        if name in out:
+            raise SweepError(f"{path}: two points named {name!r}: give one of them a name")
+        out[name] = overrides
+    return out
+
+
+def _loadings(path: Path, table: Any) -> dict[str, dict[str, Any]]:
+    if not isinstance(table, dict) or not table:
+        _fail(
+            path,
+            "loadings",
+            'must be a table of named loadings, e.g. "1:1:1" = {rates = [1, 1, 1]}',
+        )
+    folders: dict[str, str] = {}
+    for name, loading in table.items():
+        if not _LOADING_NAME.match(name):
+            _fail(path, f"loadings.{name}", "a name of letters, digits and :._+- (at most 100)")
+        if not isinstance(loading, dict):
+            _fail(path, f"loadings.{name}", "must be a table {rates = [...], walls = [...]}")
+        for key in loading:
+            if key not in LOADING_KEYS:
+                _fail(
+                    path,
+                    f"loadings.{name}.{key}",
+                    f"unknown key (known: {', '.join(LOADING_KEYS)}; the strains end every run)",
+                )
+        folder = loading_folder(name)
+        if folder in folders:
+            _fail(path, f"loadings.{name}", f"same folder name as {folders[folder]!r}")
+        folders[folder] = name
+    return table
+
+
+def loading_folder(name: str) -> str:
+    return name.replace(":", "-")
+
+
+def _base(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+    base = data.get("base", {})
+    if isinstance(base, str):
+        base_path = (path.parent / base) if not Path(base).is_absolute() else Path(base)
+        base = _read_toml(base_path, "base scene")
+    elif not isinstance(base, dict):
+        _fail(path, "base", "must be a [base] table of scene keys or the path of a scene")
+    if "loading" in base:
+        _fail(path, "base", "has a [loading]: the sweep's [loadings] and strains set it; remove it")
+    try:
+        scene_from_dict(base)
+    except SceneError as e:
+        raise SweepError(f"{path}: base: {e}") from None
+    return base
+
+
+def resolve(base, loading, strains, overrides) -> Scene:
+    """The scene of one (point, loading): base, the loading to the checked strains (fields
+    off unless the base or the point asks), then the point's overrides."""
+    data = copy.deepcopy(base)
+    data.setdefault("output", {}).setdefault("field_interval", 0)
+    data["loading"] = {**loading, "output_strains": list(strains)}
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        data.setdefault(section, {})[name] = value
+    return scene_from_dict(data)
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and check a sweep file: every scene of it is resolved (so a bad key fails here,
+    naming the point) before anything runs."""
+    path = Path(path)
+    data = _read_toml(path, "sweep file")
+    for key in data:
+        if key not in TOP_KEYS:
+            _fail(path, key, f"unknown key (known: {', '.join(TOP_KEYS)})")
+    settings = data.get("sweep", {})
+    if not isinstance(settings, dict):
+        _fail(path, "sweep", "must be a table")
+    for key in settings:
+        if key not in SWEEP_KEYS:
+            _fail(path, f"sweep.{key}", f"unknown key (known: {', '.join(SWEEP_KEYS)})")
+    strains = _strains(path, settings["strains"]) if "strains" in settings else CHECKED_STRAINS
+    hardness = settings.get("model_hardness")
+    if hardness is not None:
+        hardness = _number(path, "sweep.model_hardness", hardness)
+    reference = settings.get("reference")
+    if reference is not None and not isinstance(reference, str):
+        _fail(path, "sweep.reference", f"must be a point name, got {reference!r}")
+    base = _base(path, data)
+    loadings = _loadings(path, data.get("loadings"))
+    points = _points(path, data)
+    if reference is not None and reference not in points:
+        _fail(path, "sweep.reference", f"no point named {reference!r}")
+    if len(points) * len(loadings) > MAX_RUNS:
+        raise SweepError(f"{path}: {len(points) * len(loadings)} runs, at most {MAX_RUNS}")
+    runs = []
+    for pname, overrides in points.items():
+        for lname, loading in loadings.items():
+            try:
+                scene = resolve(base, loading, strains, overrides)
+            except SceneError as e:
+                raise SweepError(f"{path}: point {pname!r}, loading {lname!r}: {e}") from None
+            folder = Path("runs") / pname / loading_folder(lname)
+            runs.append(SweepRun(pname, lname, scene, folder))
+    seen: dict[str, str] = {}  # resolved scene text -> point (Scene holds a dict: no hash)
+    for r in runs:
+        text = scene_to_toml(r.scene)
+        if text in seen:
+            raise SweepError(f"{path}: points {seen[text]!r} and {r.point!r} give the same scene")
+        seen[text] = r.point
+    return Sweep(path, strains, loadings, points, tuple(runs), hardness, reference)
+
+
+# ---------------------------------------------------------------------------- selecting
+def select(sweep: Sweep, only=(), part: str | None = None) -> list[SweepRun]:
+    """The runs of ``--part k/n`` (every n-th run of the file's order, from the k-th) that
+    ``--only`` names (point, loading or point/loading names)."""
+    runs = list(sweep.runs)
+    if part is not None:
+        m = re.fullmatch(r"(\d+)/(\d+)", part.strip())
+        if not m or not 1 <= int(m[1]) <= int(m[2]):
+            raise SweepError(f"--part {part}: expected K/N with 1 <= K <= N, e.g. 1/3")
+        k, n = int(m[1]), int(m[2])
+        runs = runs[k - 1 :: n]
+    if only:
+        names = set()
+        for name in only:
+            known = (
+                name in sweep.points
+                or name in sweep.loadings
+                or any(r.name == name for r in sweep.runs)
+            )
+            if not known:
+                some = ", ".join(list(sweep.points)[:6]) + (
+                    ", ..." if len(sweep.points) > 6 else ""
+                )
+                raise SweepError(f"--only {name}: no such point, loading or point/loading ({some})")
+            names.add(name)
+        runs = [r for r in runs if {r.point, r.loading, r.name} & names]
+    return runs
+
+
+# ------------------------------------------------------------------------------ running
+def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
+    """The run's sweep.json if its folder holds a finished run (run.json) of the same
+    resolved scene and that sweep.json; None if it has to be run."""
+    folder = Path(out) / run.folder
+    try:
+        status = json.loads((folder / "run.json").read_text())["status"]
+        cost = json.loads((folder / COST).read_text())
+        if load_scene(folder / "scene.toml") != run.scene:
+            return None
+        if cost.get("scene") != scene_to_toml(run.scene) or cost.get("status") != status:
+            return None
+    except (OSError, ValueError, KeyError, TypeError, SceneError):
+        return None
+    return cost
+
+
+def is_done(out: Path, run: SweepRun) -> bool:
+    cost = run_state(out, run)
+    return cost is not None and cost["status"] == "completed"
+
+
+def mpirun_command() -> str | None:
+    here = Path(sys.executable).parent
+    for name in ("mpirun", "mpiexec"):
+        if (here / name).exists():
+            return str(here / name)
+    return shutil.which("mpirun")
+
+
+def worker_command(folder: Path, np: int = 1) -> list[str]:
+    cmd = [sys.executable, "-m", "sphere_triax.sweep", str(folder)]
+    if np > 1:
+        cmd = [mpirun_command() or "mpirun", "-n", str(np), *cmd]
+    return cmd
+
+
+@dataclass
+class SweepProgress:
+    ran: list[str] = dataclasses.field(default_factory=list)
+    skipped: list[str] = dataclasses.field(default_factory=list)
+    failed: list[str] = dataclasses.field(default_factory=list)
+
+
+def run_sweep(out: Path, runs: list[SweepRun], np: int = 1, echo=print) -> SweepProgress:
+    """Run every run not done yet, one process each, one after the other (timings are
+    only comparable when nothing else runs)."""
+    progress = SweepProgress()
+    for run in runs:
+        folder = Path(out) / run.folder
+        if is_done(out, run):
+            progress.skipped.append(run.name)
+            echo(f"{run.name}: completed earlier, skipped")
+            continue
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / COST).unlink(missing_ok=True)  # never pair an old cost with a new run
+        atomic_write_text(folder / INPUT, scene_to_toml(run.scene))
+        echo(f"{run.name}: running ...")
+        with open(folder / LOG, "w") as log:
+            code = subprocess.run(
+                worker_command(folder, np), stdin=subprocess.DEVNULL, stdout=log, stderr=log
+            ).returncode
+        cost = run_state(out, run)
+        progress.ran.append(run.name)
+        if cost is not None and cost["status"] == "completed":
+            echo(
+                f"{run.name}: completed in {cost['wall_s']:.1f} s, "
+                f"{cost['newton_iterations']} Newton iterations"
+            )
+        else:
+            progress.failed.append(run.name)
+            why = cost["message"] if cost else f"exit status {code}"
+            echo(f"{run.name}: did not complete ({why}); see {folder / LOG}")
+    return progress
+
+
+# ------------------------------------------------------------------------------- worker
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any]:
+    """What one sweep run cost, over every run it made (a Richardson run: both), reduced
+    over ranks: the slowest rank's times, the largest process's peak memory."""
+    import resource
+
+    from mpi4py import MPI
+
+    from sphere_triax import compat
+
+    runs = [outcome] + ([outcome.companion] if outcome.companion is not None else [])
+    its = [sum(r.newton_iterations for r in o.records) for o in runs]
+    timings = {
+        k: comm.allreduce(sum(o.timings.get(k, 0.0) for o in runs), op=MPI.MAX)
+        for k in ("residual", "jacobian", "snes", "history")
+    }
+    stepping = comm.allreduce(sum(o.records[-1].wall_time for o in runs), op=MPI.MAX)
+    wall = comm.allreduce(wall, op=MPI.MAX)
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+    assembly = timings["jacobian"] + timings["residual"]
+    return {
+        "scene": scene_to_toml(scene),
+        "status": "completed" if outcome.completed else "stopped",
+        "message": outcome.message,
+        "wall_s": wall,
+        "stepping_s": stepping,
+        "setup_s": wall - stepping,
+        "newton_iterations": sum(its),
+        "newton_iterations_per_run": its,
+        "substeps": sum(r.substeps for o in runs for r in o.records),
+        "cutbacks": sum(r.cutbacks for o in runs for r in o.records),
+        "timings_s": timings,
+        "assembly_s": assembly,
+        "linear_solve_s": timings["snes"] - assembly,
+        "history_s": timings["history"],
+        "peak_rss_mb": comm.allreduce(rss_mb, op=MPI.MAX),
+        "peak_rss_mb_all_ranks": comm.allreduce(rss_mb, op=MPI.SUM),
+        "mpi_size": comm.size,
+        "num_dofs": problem.num_dofs(),
+        "machine": f"{platform.node()} ({cpu_model()}, {os.cpu_count()} cores)",
+        "dolfinx_version": compat.DOLFINX_VERSION,
+        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+    }
+
+
+def run_worker(folder: Path) -> int:
+    """Run FOLDER/sweep_input.toml into FOLDER, then write FOLDER/sweep.json (rank 0)."""
+    from mpi4py import MPI
+
+    from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
+    from sphere_triax.simulation import simulate
+
+    comm = MPI.COMM_WORLD
+    logging.basicConfig(
+        level=logging.INFO if comm.rank == 0 else logging.WARNING, format="%(message)s"
+    )
+    try:
+        scene = load_scene(folder / INPUT)
+        t0 = time.perf_counter()
+        outcome, problem = simulate(scene, folder, comm)
+        cost = run_cost(scene, outcome, problem, time.perf_counter() - t0, comm)
+        if comm.rank == 0:
+            atomic_write_text(folder / COST, json.dumps(cost, indent=2) + "\n")
+        comm.barrier()
+        return 0 if outcome.completed else 1
+    except Exception:
+        import traceback
+
+        traceback.print_exc()
+        sys.stderr.flush()
+        if comm.size > 1:
+            comm.Abort(1)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(run_worker(Path(sys.argv[1])))
