@@ -215,12 +215,11 @@ def _grid_points(path: Path, index: int, grid: Any) -> list[dict[str, Any]]:
     ]
 
 
-def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    declared: list[tuple[str | None, dict[str, Any]]] = []
-    points = data.get("point", [])
+def _declared_points(path: Path, points: Any) -> list[tuple[str | None, dict[str, Any]]]:
     points = [points] if isinstance(points, dict) else points
     if not isinstance(points, list):
         _fail(path, "point", "must be [[point]] tables")
+    out = []
     for i, p in enumerate(points):
         if not isinstance(p, dict):
             _fail(path, f"point[{i}]", "must be a table of scene overrides")
@@ -228,13 +227,26 @@ def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
         if name is not None and not isinstance(name, str):
             _fail(path, f"point[{i}].name", f"must be a string, got {name!r}")
         rest = {k: v for k, v in p.items() if k != "name"}
-        declared.append((name, _flatten(path, f"point[{i}]", rest)))
-    grids = data.get("grid", [])
+        out.append((name, _flatten(path, f"point[{i}]", rest)))
+    return out
+
+
+def _declared_grids(path: Path, grids: Any) -> list[tuple[str | None, dict[str, Any]]]:
     grids = [grids] if isinstance(grids, dict) else grids
     if not isinstance(grids, list):
         _fail(path, "grid", "must be [grid] or [[grid]] tables")
-    for i, g in enumerate(grids):
-        declared += [(None, o) for o in _grid_points(path, i, g)]
+    return [(None, o) for i, g in enumerate(grids) for o in _grid_points(path, i, g)]
+
+
+def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Named points: the [[point]] tables and the [[grid]] products, whichever the file
+    names first coming first."""
+    declared: list[tuple[str | None, dict[str, Any]]] = []
+    for key in data:
+        if key == "point":
+            declared += _declared_points(path, data[key])
+        elif key == "grid":
+            declared += _declared_grids(path, data[key])
     if not declared:
         raise SweepError(f"{path}: declares no point ([[point]] or [grid])")
     out: dict[str, dict[str, Any]] = {}

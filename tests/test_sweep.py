@@ -1,0 +1,464 @@
+"""`sphere-triax study SWEEP.toml`: a two-point sweep on a tiny mesh, run in two parts and
+rerun; its table, JSON and plot checked against the runs' own curves.csv; the reference,
+error and Pareto rules against hand-made data; bad sweep files and options.
+
+The numbers the table must hold are recomputed here from the run folders (curves.csv,
+sweep.json) with the definitions of the README, not taken from the code under test; the
+reference rule is checked on synthetic forces that are exactly first order in the step, so
+the extrapolation must return the exact limit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from conftest import VENV_BIN, mpirun
+from sphere_triax import cli
+from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
+from sphere_triax.front import RunResult, build_front, pareto_mask, plot_front, reference_for
+from sphere_triax.sweep import load_sweep, point_name, select
+
+serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own processes")
+
+STRAINS = (0.01, 0.02, 0.03)
+TINY = """
+[sweep]
+strains = [0.01, 0.02, 0.03]
+
+[base]
+material = {yield_stress = 100.0, poisson = 0.3}
+mesh = {size = 0.15, pole_size = 0.05}
+
+[loadings]
+uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}
+"1:1:1" = {rates = [1.0, 1.0, 1.0]}
+
+[[point]]
+"solver.max_strain_increment" = 0.01
+
+[[point]]
+name = "fine"
+solver = {max_strain_increment = 0.005}
+"""
+POINTS = ("de0.01", "fine")
+LOADINGS = {"uniaxial": "uniaxial", "1:1:1": "1-1-1"}
+
+
+def _main(capsys, *args):
+    code = cli.main(["study", *map(str, args)])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _mtimes(out: Path) -> dict[str, int]:
+    return {str(p.relative_to(out)): p.stat().st_mtime_ns for p in out.glob("runs/*/*/run.json")}
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory):
+    """The sweep run as a user would: part 1 of 2, then the whole (only the rest runs),
+    then again (nothing runs). Returns the folders and what each call printed."""
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("runs its own processes")
+    root = tmp_path_factory.mktemp("sweep")
+    (root / "tiny.toml").write_text(TINY)
+    out, results = root / "out", root / "results"
+    code = cli.main(["study", str(root / "tiny.toml"), "--out", str(out), "--part", "1/2", "-q"])
+    part1 = {"code": code, "md": (out / "front.md").read_text(), "mtimes": _mtimes(out)}
+    code = cli.main(
+        ["study", str(root / "tiny.toml"), "--out", str(out), "--results", str(results), "-q"]
+    )
+    whole = {"code": code, "mtimes": _mtimes(out)}
+    whole["files"] = {n: (out / n).read_bytes() for n in ("front.md", "front.json", "front.png")}
+    return {"root": root, "out": out, "results": results, "part1": part1, "whole": whole}
+
+
+def _curves(out: Path, point: str, loading: str) -> dict[str, np.ndarray]:
+    path = out / "runs" / point / LOADINGS[loading] / "curves.csv"
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: data[name] for name in data.dtype.names}
+
+
+def _at(cols, names):
+    rows = [int(np.flatnonzero(np.isclose(cols["strain"], s, atol=1e-9))[0]) for s in STRAINS]
+    return np.array([[cols[n][r] for n in names] for r in rows])
+
+
+def _md_rows(md: str, loading: str) -> dict[str, list[str]]:
+    block = md.split(f"\n## {loading}\n", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in block.splitlines():
+        if line.startswith("| ") and not line.startswith("| point") and "---" not in line:
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows[cells[0]] = cells[1:]
+    return rows
+
+
+def _pct(cell: str) -> float:
+    return 0.0 if cell == "0" else float(cell.removesuffix("%").strip()) / 100
+
+
+def _expected_errors(out, loading):
+    """Reference 2 F(0.005) - F(0.01) from curves.csv, errors of both runs, by hand."""
+    walls = [2] if loading == "uniaxial" else [0, 1, 2]
+    F = {p: _at(_curves(out, p, loading), ("F_x", "F_y", "F_z")) for p in POINTS}
+    ref = 2 * F["fine"] - F["de0.01"]
+    errors = {}
+    for p in POINTS:
+        rel = F[p][:, walls] / ref[:, walls] - 1
+        errors[p] = rel[np.arange(len(rel)), np.argmax(np.abs(rel), axis=1)]
+    return ref, errors
+
+
+# ----------------------------------------------------------------------- running it
+@serial_only
+def test_parts_and_rerun_skip_finished_runs(sweep_dir, capsys):
+    """Part 1/2 runs every second run (the uniaxial ones) and its table lists the others as
+    not run; the whole sweep then runs only those (part 1's run.json untouched); a third
+    call runs nothing."""
+    out, p1, whole = sweep_dir["out"], sweep_dir["part1"], sweep_dir["whole"]
+    assert p1["code"] == 0 and whole["code"] == 0
+    assert sorted(p1["mtimes"]) == [f"runs/{p}/uniaxial/run.json" for p in sorted(POINTS)]
+    assert "runs completed: 2 of 4" in p1["md"]
+    assert "Reference: pending" in p1["md"].split("## 1:1:1")[1]
+    assert len(whole["mtimes"]) == 4
+    for name, mtime in p1["mtimes"].items():
+        assert whole["mtimes"][name] == mtime
+    code, stdout, _ = _main(capsys, sweep_dir["root"] / "tiny.toml", "--out", out, "-q")
+    assert code == 0
+    assert "sweep: 0 runs made, 4 done earlier" in stdout
+    assert _mtimes(out) == whole["mtimes"]
+    assert json.loads((out / "front.json").read_text())["rows"]  # rewritten, still whole
+
+
+@serial_only
+def test_table_holds_the_runs_numbers(sweep_dir):
+    """Every row of front.md: the errors recomputed from curves.csv (the finest run's error
+    is its Richardson difference F(0.01) - F(0.005) over F_ref, the coarser one twice it),
+    Newton iterations = the curves' sum, wall time and memory from sweep.json, the time
+    split adding up, and the header naming machine, command and date."""
+    out = sweep_dir["out"]
+    md = (out / "front.md").read_text()
+    assert "command: `sphere-triax study" in md and "written: 20" in md and "cores" in md
+    assert "runs completed: 4 of 4" in md
+    for loading, folder in LOADINGS.items():
+        ref, expected = _expected_errors(out, loading)
+        np.testing.assert_allclose(expected["de0.01"], 2 * expected["fine"], rtol=1e-9)
+        rows = _md_rows(md, loading)
+        assert set(rows) == {"model H=182.2", *POINTS}
+        for p in POINTS:
+            cells = rows[p]
+            printed = [_pct(c) for c in cells[:3]]
+            np.testing.assert_allclose(printed, expected[p], atol=5e-5 + 1e-12)
+            assert _pct(cells[3]) == pytest.approx(np.max(np.abs(expected[p])), abs=5e-5)
+            cols = _curves(out, p, loading)
+            cost = json.loads((out / "runs" / p / folder / "sweep.json").read_text())
+            assert int(cells[6]) == int(cols["newton_its"].sum()) == cost["newton_iterations"]
+            assert float(cells[4]) == pytest.approx(cost["wall_s"], abs=0.05)
+            assert float(cells[11]) == pytest.approx(cost["peak_rss_mb"], abs=0.5)
+            assert cost["peak_rss_mb"] > 50  # a Python process with DOLFINx loaded
+            t = cost["timings_s"]
+            assert cost["assembly_s"] == pytest.approx(t["jacobian"] + t["residual"])
+            assert 0 < cost["assembly_s"] < t["snes"]  # the SNES time holds the assemblies
+            assert cost["stepping_s"] >= t["snes"] + t["history"]
+            assert cost["wall_s"] >= cost["stepping_s"]
+            run = json.loads((out / "runs" / p / folder / "run.json").read_text())
+            assert run["status"] == "completed" and cost["wall_s"] >= run["wall_time_s"]
+        walls = "F_z" if loading == "uniaxial" else "F_x"
+        assert f"{walls} {ref[0, 2 if loading == 'uniaxial' else 0]:.3f}" in md
+
+
+@serial_only
+def test_json_rows_pareto_and_model(sweep_dir):
+    """front.json: the FE rows' errors equal the hand computation to round-off; the Pareto
+    flags are those of a brute-force check of the rows; the analytic model is the cheapest
+    row and its error is the truncated-sphere forces (H = 182.2 MPa, the paper's) at the
+    runs' wall displacements against the same reference."""
+    out = sweep_dir["out"]
+    data = json.loads((out / "front.json").read_text())
+    assert data["strains"] == list(STRAINS)
+    md = (out / "front.md").read_text()
+    for loading in LOADINGS:
+        ref, expected = _expected_errors(out, loading)
+        rows = [r for r in data["rows"] if r["loading"] == loading]
+        by_point = {r["point"]: r for r in rows}
+        for p in POINTS:
+            np.testing.assert_allclose(by_point[p]["errors"], expected[p], rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(data["references"][loading]["forces"], ref, rtol=1e-12)
+        # Pareto, brute force over the rows
+        for r in rows:
+            dominated = any(
+                q["wall_s"] <= r["wall_s"]
+                and q["max_error"] <= r["max_error"]
+                and (q["wall_s"] < r["wall_s"] or q["max_error"] < r["max_error"])
+                for q in rows
+            )
+            assert r["pareto"] == (not dominated)
+            assert (_md_rows(md, loading)[r["point"]][-1] == "*") == r["pareto"]
+        model = by_point["model H=182.2"]
+        assert model["wall_s"] < min(by_point[p]["wall_s"] for p in POINTS)
+        assert model["pareto"]
+        cols = _curves(out, "fine", loading)
+        d = _at(cols, ("d_x", "d_y", "d_z"))
+        walls = [False, False, True] if loading == "uniaxial" else [True] * 3
+        F = wall_response(d, walls, 0.5, 182.2, float(bulk_modulus(1e4, 0.3))).forces
+        moving = [2] if loading == "uniaxial" else [0, 1, 2]
+        rel = F[:, moving] / ref[:, moving] - 1
+        expected_model = rel[np.arange(3), np.argmax(np.abs(rel), axis=1)]
+        np.testing.assert_allclose(model["errors"], expected_model, rtol=1e-9)
+    for name, content in sweep_dir["whole"]["files"].items():  # --results: copies
+        assert (sweep_dir["results"] / name).read_bytes() == content
+
+
+@serial_only
+def test_plot_is_the_front(sweep_dir):
+    """front.png is a real image; the figure drawn from the same rows is log-log with one
+    series per loading, the model as a star at its (time, error), and the Pareto line
+    through exactly the Pareto rows in order of time."""
+    import matplotlib.image
+
+    out = sweep_dir["out"]
+    png = matplotlib.image.imread(out / "front.png")
+    assert png.ndim == 3 and png.shape[0] > 300 and png.shape[1] > 300
+    assert np.unique(png.reshape(-1, png.shape[2]), axis=0).shape[0] > 10  # not blank
+    sweep = load_sweep(sweep_dir["root"] / "tiny.toml")
+    front = build_front(sweep, out)
+    fig = plot_front(front)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+    lines = {line.get_label(): line for line in ax.lines}
+    for loading in LOADINGS:
+        rows = [r for r in front.rows if r.loading == loading]
+        model = next(r for r in rows if r.kind == "model")
+        star = lines[f"{loading}: {model.point} (analytic)"]
+        assert star.get_marker() == "*"
+        assert list(star.get_xdata()) == [model.wall_s]
+        assert list(star.get_ydata()) == [model.max_error]
+        pareto = sorted((r for r in rows if r.pareto), key=lambda r: r.wall_s)
+        line = lines[f"{loading}: Pareto front"]
+        assert list(line.get_xdata()) == [r.wall_s for r in pareto]
+        assert list(line.get_ydata()) == [r.max_error for r in pareto]
+        fe = [r for r in rows if r.kind == "fe"]
+        drawn = [
+            x for k, v in lines.items() if k.startswith(f"{loading}: FE") for x in v.get_xdata()
+        ]
+        assert sorted(drawn) == sorted(r.wall_s for r in fe)
+
+
+@serial_only
+def test_richardson_point_counts_both_runs(sweep_dir, tmp_path, capsys):
+    """A Richardson point at 0.005 runs 0.01 first: its sweep.json counts both runs' Newton
+    iterations, the second equal to the plain 0.01 run of the first sweep (the same scene);
+    alone in its sweep it is its own reference (error 0 up to round-off)."""
+    text = (
+        TINY.split("[[point]]")[0].replace('"1:1:1" = {rates = [1.0, 1.0, 1.0]}\n', "")
+        + '[[point]]\n"solver.max_strain_increment" = 0.005\n"solver.richardson" = true\n'
+    )
+    (tmp_path / "rich.toml").write_text(text)
+    code, _, err = _main(capsys, tmp_path / "rich.toml", "--out", tmp_path / "out", "-q")
+    assert code == 0, err
+    folder = tmp_path / "out" / "runs" / "de0.005_rich" / "uniaxial"
+    cost = json.loads((folder / "sweep.json").read_text())
+    plain = json.loads(
+        (sweep_dir["out"] / "runs" / "de0.01" / "uniaxial" / "sweep.json").read_text()
+    )
+    fine_its = int(
+        np.genfromtxt(folder / "curves.csv", delimiter=",", names=True)["newton_its"].sum()
+    )
+    assert cost["newton_iterations_per_run"] == [fine_its, plain["newton_iterations"]]
+    assert cost["newton_iterations"] == fine_its + plain["newton_iterations"]
+    data = json.loads((tmp_path / "out" / "front.json").read_text())
+    row = next(r for r in data["rows"] if r["point"] == "de0.005_rich")
+    assert max(abs(e) for e in row["errors"]) < 1e-12
+    # rerun: the folder's scene.toml is the scene as given, so it is skipped
+    code, stdout, _ = _main(capsys, tmp_path / "rich.toml", "--out", tmp_path / "out", "-q")
+    assert code == 0 and "0 runs made, 1 done earlier" in stdout
+
+
+@pytest.mark.mpi
+def test_sweep_refuses_mpi_and_runs_a_point_on_two_ranks(sweep_dir, tmp_path):
+    """Under mpirun the sweep command refuses with one line (each run is its own process);
+    with --np 2 a run goes on two ranks and gives the serial forces."""
+    sweep = sweep_dir["root"] / "tiny.toml"
+    exe = str(VENV_BIN / "sphere-triax")
+    cmd = [*mpirun(), "-n", "2", exe, "study", str(sweep), "--out", str(tmp_path / "a")]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "start a sweep as one process" in p.stderr
+    cmd = [exe, "study", str(sweep), "--out", str(tmp_path / "b"), "--np", "2",
+           "--only", "fine/uniaxial", "-q"]  # fmt: skip
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    cost = json.loads((tmp_path / "b/runs/fine/uniaxial/sweep.json").read_text())
+    assert cost["mpi_size"] == 2
+    two = _curves(tmp_path / "b", "fine", "uniaxial")["F_z"]
+    one = _curves(sweep_dir["out"], "fine", "uniaxial")["F_z"]
+    np.testing.assert_allclose(two, one, rtol=1e-8)
+
+
+# --------------------------------------------------------- the rules, on hand-made data
+SYNTH = """
+[sweep]
+strains = [0.03, 0.06]
+[base]
+material = {yield_stress = 100.0, poisson = 0.3}
+[loadings]
+uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}
+[grid]
+"mesh.size" = [0.1, 0.05]
+"solver.max_strain_increment" = [0.01, 0.005, 0.0025]
+[[point]]
+name = "rich"
+"mesh.size" = 0.05
+"solver.max_strain_increment" = 0.0025
+"solver.richardson" = true
+[[point]]
+name = "coarse-tiny-step"
+"mesh.size" = 0.1
+"solver.max_strain_increment" = 0.001
+"""
+F_LIMIT = np.array([[0.0, 0.0, 10.0], [0.0, 0.0, 25.0]])
+
+
+def _synthetic(sweep, missing=()):
+    """Forces exactly first order in the sub-step: F(h) = F* (1 - 2 h)."""
+    results = {}
+    for run in sweep.runs:
+        h = run.scene.solver.max_strain_increment
+        cost = {"status": "completed", "cutbacks": 0}
+        est = F_LIMIT.copy() if run.scene.solver.richardson else None
+        res = RunResult(run, None if run.point in missing else cost, F_LIMIT * (1 - 2 * h), est)
+        results[run.name] = res
+    return results
+
+
+def test_reference_extrapolates_the_finest_mesh_exactly(tmp_path):
+    """The anchor is the finest mesh (0.05), not the smallest step (0.001 on 0.1 mm); its
+    two finest sub-step sequences (12 per interval from 'rich' and h0.05_de0.0025, 6 from
+    the 2h run of 'rich'; 24 and 12 in all) extrapolate to F* exactly; three sequences in
+    ratio 2 give the observed order 1. Without the Richardson point the pair 0.0025/0.005
+    does the same; without 0.005 too, 0.0025 and 0.01 (ratio 4) still give F*."""
+    (tmp_path / "s.toml").write_text(SYNTH)
+    sweep = load_sweep(tmp_path / "s.toml")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
+    np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)
+    assert "mesh 0.05 mm" in ref.how and "(24 and 12 sub-steps)" in ref.how
+    np.testing.assert_allclose(ref.observed_order, [1.0, 1.0], rtol=1e-9)
+    text = SYNTH.split('[[point]]\nname = "rich"')[0]
+    (tmp_path / "t.toml").write_text(text)
+    sweep = load_sweep(tmp_path / "t.toml")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
+    np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)
+    assert set(ref.points) == {"h0.05_de0.0025", "h0.05_de0.005"}
+    (tmp_path / "u.toml").write_text(text.replace("0.01, 0.005, 0.0025", "0.01, 0.0025"))
+    sweep = load_sweep(tmp_path / "u.toml")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
+    np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)
+    assert "F_ref = (4 F[h0.05_de0.0025] - F[h0.05_de0.01]) / 3" in ref.how
+
+
+def test_reference_pending_single_and_unnested(tmp_path):
+    """A missing reference run makes the reference pending (no errors); one step size is the
+    finest run itself; sequences whose ratio differs between intervals are not extrapolated."""
+    (tmp_path / "s.toml").write_text(SYNTH)
+    sweep = load_sweep(tmp_path / "s.toml")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=("rich", "h0.05_de0.0025")))
+    assert ref.forces is None and ref.how.startswith("pending")
+    single = SYNTH.split("[grid]")[0] + '[[point]]\n"mesh.size" = 0.05\n'
+    (tmp_path / "one.toml").write_text(single)
+    sweep = load_sweep(tmp_path / "one.toml")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
+    np.testing.assert_allclose(ref.forces, F_LIMIT * (1 - 2 * 0.01))  # the default step
+    unnested = single.replace("[0.03, 0.06]", "[0.03, 0.05]") + (
+        '[[point]]\n"mesh.size" = 0.05\n"solver.max_strain_increment" = 0.007\n'
+    )  # 3 + 2 and 5 + 3 sub-steps: ratios 5/3 and 3/2
+    (tmp_path / "un.toml").write_text(unnested)
+    sweep = load_sweep(tmp_path / "un.toml")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
+    np.testing.assert_allclose(ref.forces, F_LIMIT * (1 - 2 * 0.007))
+    assert "not extrapolated" in ref.how
+
+
+def test_pareto_mask_by_hand():
+    """(time, error): (1, 3) and (2, 2) and (3, 1) are optimal; (3, 2) is beaten by (2, 2)
+    (faster, as accurate); of two equal points neither beats the other."""
+    mask = pareto_mask([1, 2, 3, 3, 5, 5], [3, 2, 2, 1, 0.5, 0.5])
+    assert mask.tolist() == [True, True, False, True, True, True]
+
+
+def test_sweep_file_forms(tmp_path):
+    """Points from [[point]] (flat or nested keys) and [[grid]] axes, zipped keys included,
+    in the file's order; names derived from the overrides; --part and --only select."""
+    (tmp_path / "base.toml").write_text("[material]\nyield_stress = 100.0\n")
+    (tmp_path / "s.toml").write_text(
+        'base = "base.toml"\n[loadings]\nu = {rates = [0, 0, 1.0], walls = ["z"]}\n'
+        '"1:1:1" = {rates = [1.0, 1, 1]}\n'
+        "[[point]]\nmesh = {degree = 1}\n"
+        '[[grid]]\n"mesh.size,mesh.pole_size" = [[0.1, 0.025], [0.08, 0.02]]\n'
+        '"solver.linear_solver" = ["mumps", "gamg"]\n'
+        '[[grid]]\n"solver.richardson" = [true]\n'
+    )
+    sweep = load_sweep(tmp_path / "s.toml")
+    assert list(sweep.points) == [
+        "P1", "h0.1_pole0.025_mumps", "h0.1_pole0.025_gamg", "h0.08_pole0.02_mumps",
+        "h0.08_pole0.02_gamg", "rich",
+    ]  # fmt: skip
+    assert len(sweep.runs) == 12
+    run = next(r for r in sweep.runs if r.name == "h0.08_pole0.02_gamg/1:1:1")
+    assert run.scene.mesh.pole_size == 0.02 and run.scene.solver.linear_solver == "gamg"
+    assert run.scene.loading.output_strains == (0.05, 0.1, 0.15)
+    assert run.scene.material.yield_stress == 100.0 and run.scene.output.field_interval == 0
+    assert str(run.folder) == "runs/h0.08_pole0.02_gamg/1-1-1"
+    assert [r.name for r in select(sweep, part="2/5")] == [sweep.runs[i].name for i in (1, 6, 11)]
+    assert [r.name for r in select(sweep, only=["P1", "rich/u"])] == ["P1/u", "P1/1:1:1", "rich/u"]
+    assert point_name({}) == "base"
+
+
+# ------------------------------------------------------------------------- bad input
+GOOD = '[loadings]\nu = {rates = [0, 0, 1.0], walls = ["z"]}\n[[point]]\n"mesh.size" = 0.1\n'
+
+
+@serial_only
+@pytest.mark.parametrize(
+    ("text", "args", "needle"),
+    [
+        ("[swep]\n" + GOOD, (), "swep: unknown key"),
+        ("[sweep]\nstrains = [0.1, 0.05]\n" + GOOD, (), "sweep.strains: must increase"),
+        ("[base]\nloading = {steps = 3}\n" + GOOD, (), "base: has a [loading]"),
+        ("[base]\nmesh = {size = -1.0}\n" + GOOD, (), "base: mesh.size"),
+        (GOOD + '[[point]]\n"mesh.sizee" = 0.1\n', (), "point 'sizee0.1', loading 'u': mesh.sizee"),
+        (GOOD + '[[point]]\n"mesh.size" = 0.1\n', (), "two points named 'h0.1'"),
+        (GOOD + '[[point]]\nname = "same"\n"mesh.size" = 0.1\n', (), "give the same scene"),
+        (GOOD + '[grid]\n"mesh.size,mesh.degree" = [[0.1]]\n', (), "each value must list 2"),
+        (GOOD + '[[point]]\n"loading.rates" = [1, 1, 1]\n', (), "declared in [loadings]"),
+        (GOOD.replace("walls", "wals"), (), "loadings.u.wals: unknown key"),
+        (GOOD, ("--part", "3/2"), "--part 3/2"),
+        (GOOD, ("--only", "nope"), "--only nope: no such point"),
+        (GOOD, ("--np", "0"), "--np 0: must be >= 1"),
+        (GOOD.replace("0.1", "1e-5"), (), "too big to run"),
+    ],
+)
+def test_bad_sweep_is_one_line_exit_2(tmp_path, capsys, text, args, needle):
+    (tmp_path / "s.toml").write_text(text)
+    code, _, err = _main(capsys, tmp_path / "s.toml", "--out", tmp_path / "out", *args)
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("sphere-triax: error: ")
+    assert needle in err
+    assert not (tmp_path / "out" / "runs").exists()
+
+
+@serial_only
+def test_presets_and_sweep_options(tmp_path, capsys):
+    """'medium' is gone ('reference' replaces it); sweep options are refused for a preset;
+    a missing sweep file is one line."""
+    code, _, err = _main(capsys, "medium", "--out", tmp_path)
+    assert code == 2 and "neither a preset (ci, reference, paper)" in err
+    code, _, err = _main(capsys, "reference", "--out", tmp_path, "--part", "1/2")
+    assert code == 2 and "--part: only for a sweep file" in err
+    code, _, err = _main(capsys, tmp_path / "none.toml", "--out", tmp_path)
+    assert code == 2 and "sweep file not found" in err and err.count("\n") == 1
