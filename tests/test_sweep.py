@@ -462,3 +462,43 @@ def test_presets_and_sweep_options(tmp_path, capsys):
     assert code == 2 and "--part: only for a sweep file" in err
     code, _, err = _main(capsys, tmp_path / "none.toml", "--out", tmp_path)
     assert code == 2 and "sweep file not found" in err and err.count("\n") == 1
+
+
+def test_hardness_fit_over_the_table1_loadings(tmp_path):
+    """[fit] makes the four Table 1 loadings at the point's settings, each one reported step
+    past the model's impingement (study.final_strain); with their folders holding curves of
+    the truncated-sphere model at H = 150 MPa (made here, tests/synthetic_runs.py), the
+    front's fit finds 150 MPa and adds the model at that H as a second analytic row."""
+    from sphere_triax.scene import scene_to_toml
+    from sphere_triax.study import LOADINGS, final_strain
+    from synthetic_runs import model_curves
+
+    (tmp_path / "s.toml").write_text(
+        GOOD.replace("[loadings]", "[base]\nmaterial = {yield_stress = 100.0}\n[loadings]")
+        + '[fit]\npoint = "h0.1"\nstrain_step = 0.02\n'
+    )
+    sweep = load_sweep(tmp_path / "s.toml")
+    assert [r.loading for r in sweep.fit_runs] == ["1:1:1", "1:1:0.5", "1:0.5:0.5", "1:1:0.25"]
+    out = tmp_path / "out"
+    for run, rates in zip(sweep.fit_runs, LOADINGS, strict=True):
+        assert run.scene.mesh.size == 0.1 and run.scene.loading.rates == rates
+        assert run.scene.loading.final_strain == pytest.approx(
+            final_strain(rates, 100.0, 0.3, 0.02)
+        )
+        assert [r.name for r in select(sweep, only=["fit"])] == [r.name for r in sweep.fit_runs]
+        folder = out / run.folder
+        folder.mkdir(parents=True)
+        strains = np.linspace(0, run.scene.loading.final_strain, run.scene.loading.steps + 1)
+        d, F = model_curves(150.0, 0.3, rates, strains)
+        header = "d_x,d_y,d_z,F_x,F_y,F_z,strain"
+        np.savetxt(folder / "curves.csv", np.column_stack([d, F, strains]), delimiter=",",
+                   header=header, comments="", fmt="%.17g")  # fmt: skip
+        (folder / "scene.toml").write_text(scene_to_toml(run.scene))
+        (folder / "run.json").write_text('{"status": "completed"}')
+        cost = {"scene": scene_to_toml(run.scene), "status": "completed"}
+        (folder / "sweep.json").write_text(json.dumps(cost))
+    front = build_front(sweep, out)
+    assert front.fit.H == pytest.approx(150.0, rel=1e-6)
+    assert (out / "fit" / "table1" / "table1.md").exists()
+    models = sorted(r.point for r in front.rows if r.kind == "model")
+    assert models == ["model H=150", "model H=182.2"]

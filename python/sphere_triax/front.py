@@ -4,9 +4,9 @@ reference, its cost, the Pareto set, a markdown table, a JSON file and a log-log
 It reads the run folders only (curves.csv, run.json, sweep.json), so a sweep run in parts
 gets one table; no DOLFINx (numpy, the analytic model, matplotlib's Agg canvas).
 
-Reference, per loading. The anchor is the finest point: smallest mesh.size, then pole size,
-then the highest degree and quadrature degree, then the smallest step (or [sweep]
-reference). The points whose scene differs from the anchor's only in
+Reference, per loading. The anchor is the finest point: the most estimated dofs (mesh
+size, pole size and degree together), then the highest quadrature degree, then the smallest
+step (or [sweep] reference). The points whose scene differs from the anchor's only in
 solver.max_strain_increment and solver.richardson give sub-step sequences (a Richardson run
 gives two: F(h) and F(2h) = 2 F - F_est); the two finest, if each reported interval has r
 times the sub-steps in one as in the other, give the first-order Richardson extrapolation
@@ -111,12 +111,13 @@ def substep_counts(scene: Scene, strains) -> list[tuple[tuple[int, ...], str]]:
 
 
 def fineness(scene: Scene) -> tuple:
-    m = scene.mesh
+    """Sort key, finest first: most (estimated) dofs, which weighs size, pole size and
+    degree together; then the higher quadrature degree; then the smaller step."""
+    from sphere_triax.estimate import estimate
+
     return (
-        m.size,
-        m.resolved_pole_size(),
-        -m.degree,
-        -m.resolved_quadrature_degree(),
+        -estimate(scene).dofs,
+        -scene.mesh.resolved_quadrature_degree(),
         scene.solver.max_strain_increment,
     )
 
@@ -303,13 +304,14 @@ def model_forces(scene: Scene, strains, H: float) -> tuple[np.ndarray, float]:
     return forces, best
 
 
-def _model_row(sweep: Sweep, loading: str, ref: Reference) -> Row | None:
+def _model_row(sweep: Sweep, loading: str, ref: Reference, H=None, source="") -> Row | None:
     scene = sweep.runs_of(loading)[0].scene
     if not scene.plastic:
         return None
-    H, source = model_hardness(sweep, scene)
+    if H is None:
+        H, source = model_hardness(sweep, scene)
     forces, seconds = model_forces(scene, sweep.strains, H)
-    row = Row(f"model H={H:g}", loading, "model", "completed", wall_s=seconds)
+    row = Row(f"model H={H:.4g}", loading, "model", "completed", wall_s=seconds)
     row.note = f"analytic truncated-sphere model, {source}"
     if ref.forces is not None:
         err = relative_errors(forces, ref.forces, moving_walls(scene))
@@ -329,6 +331,37 @@ def pareto_mask(times, errors) -> np.ndarray:
 
 
 @dataclass
+class HardnessFitSummary:
+    H: float | None  # MPa; None until every fit run has completed
+    how: str
+
+
+def fit_hardness(sweep: Sweep, out: Path) -> HardnessFitSummary | None:
+    """H of the base material over the [fit] runs (the study's fit, analysis/table1.py),
+    with its table1.md/json written into DIR/fit/table1/; None without [fit]."""
+    if not sweep.fit_runs:
+        return None
+    done = [r for r in sweep.fit_runs if (c := run_state(out, r)) and c["status"] == "completed"]
+    if len(done) < len(sweep.fit_runs):
+        return HardnessFitSummary(None, f"pending: {len(done)} of 4 fit runs completed")
+    from sphere_triax.analysis.table1 import table1, write_table1
+
+    try:
+        result = table1([Path(out) / r.folder for r in sweep.fit_runs], fit_variants=False)
+    except (ValueError, KeyError) as e:
+        return HardnessFitSummary(None, f"the fit failed: {' '.join(str(e).split())}")
+    table = result.materials[0]
+    write_table1(result, Path(out) / "fit" / "table1")
+    lo, hi = table.fit.ci_bootstrap
+    how = (
+        f"H = {table.fit.H:.1f} MPa (bootstrap {lo:.1f}-{hi:.1f} MPa, RMS {table.fit.rms:.2f} N) "
+        f"over {', '.join(r.loading for r in sweep.fit_runs)} at the settings of point "
+        f"{sweep.fit_point} (fit/table1/table1.md)"
+    )
+    return HardnessFitSummary(table.fit.H, how)
+
+
+@dataclass
 class Front:
     sweep: Sweep
     strains: tuple[float, ...]
@@ -336,10 +369,12 @@ class Front:
     rows: list[Row]
     runs: dict[str, RunResult]
     out: Path
+    fit: HardnessFitSummary | None = None
 
 
 def build_front(sweep: Sweep, out: Path) -> Front:
     results = {r.name: read_result(out, r, sweep.strains) for r in sweep.runs}
+    fit = fit_hardness(sweep, out)
     refs, rows = {}, []
     for loading in sweep.loadings:
         ref = reference_for(sweep, loading, results)
@@ -347,6 +382,10 @@ def build_front(sweep: Sweep, out: Path) -> Front:
         block = [_fe_row(results[r.name], ref) for r in sweep.runs_of(loading)]
         model = _model_row(sweep, loading, ref)
         block = ([model] if model else []) + block
+        if fit is not None and fit.H is not None:
+            block.insert(
+                1, _model_row(sweep, loading, ref, fit.H, "H fitted over Table 1 loadings")
+            )
         scored = [r for r in block if r.max_error is not None and r.wall_s is not None]
         for r, optimal in zip(
             scored,
@@ -356,7 +395,7 @@ def build_front(sweep: Sweep, out: Path) -> Front:
             r.pareto = bool(optimal)
         block.sort(key=lambda r: (r.wall_s is None, r.wall_s or 0.0))
         rows += block
-    return Front(sweep, sweep.strains, refs, rows, results, Path(out))
+    return Front(sweep, sweep.strains, refs, rows, results, Path(out), fit)
 
 
 # ------------------------------------------------------------------------------ writing
@@ -428,6 +467,11 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         "and form compilation (JIT). Pareto: no other row of the loading is as fast and as "
         "accurate (`*`).",
     ]
+    if front.fit is not None:
+        lines += [
+            "",
+            f"Hardness fit (the study's, over the four Table 1 loadings): {front.fit.how}.",
+        ]
     head = (
         "| point | " + " | ".join(f"err {s:g}" for s in front.strains) + " | max | wall s | "
         "setup s | Newton its | ms/it | assembly | solve | history | peak MB | dofs | Pareto |"
@@ -491,6 +535,7 @@ def to_json(front: Front, command: str, meta: dict[str, Any]) -> dict[str, Any]:
             **meta,
             "strains": list(front.strains),
             "references": refs,
+            "hardness_fit": None if front.fit is None else dataclasses.asdict(front.fit),
             "rows": [dataclasses.asdict(r) for r in front.rows],
         }
     )

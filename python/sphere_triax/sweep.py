@@ -20,6 +20,9 @@ The sweep file (benchmarks/front.toml is the real one)::
     [[grid]]                       # every combination of its axes; "a,b" zips two keys
     "mesh.size,mesh.pole_size" = [[0.1, 0.025], [0.08, 0.02]]
     "solver.max_strain_increment" = [0.01, 0.005]
+    [fit]                          # optional: H over the four Table 1 loadings (study.py)
+    point = "NAME"                 # at this point's settings, into DIR/fit/ (--only fit)
+    strain_step = 0.01             # reported strain increment of those runs
 
 Each (point, loading) runs in a process of its own (``python -m sphere_triax.sweep
 FOLDER``, under ``mpirun -n N`` with ``--np N``) into DIR/runs/POINT/LOADING/, a standard
@@ -57,7 +60,9 @@ from sphere_triax.scene import Scene, SceneError, load_scene, scene_from_dict, s
 
 CHECKED_STRAINS = (0.05, 0.10, 0.15)
 INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
-TOP_KEYS = ("sweep", "base", "loadings", "point", "grid")
+TOP_KEYS = ("sweep", "base", "loadings", "point", "grid", "fit")
+FIT_KEYS = ("point", "strain_step")
+FIT_POINT = "fit"  # the point name of the Table 1 runs (reserved)
 SWEEP_KEYS = ("strains", "model_hardness", "reference")
 LOADING_KEYS = ("rates", "walls")
 SECTIONS = tuple(f.name for f in dataclasses.fields(Scene))
@@ -107,6 +112,8 @@ class Sweep:
     runs: tuple[SweepRun, ...]  # point-major, in the file's order
     model_hardness: float | None
     reference: str | None
+    fit_point: str | None = None  # [fit] point: the Table 1 loadings at its settings
+    fit_runs: tuple[SweepRun, ...] = ()
 
     def runs_of(self, loading: str) -> list[SweepRun]:
         return [r for r in self.runs if r.loading == loading]
@@ -259,6 +266,8 @@ def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
             )
         if name in out:
             raise SweepError(f"{path}: two points named {name!r}: give one of them a name")
+        if name == FIT_POINT:
+            raise SweepError(f"{path}: point name {name!r} is reserved for the [fit] runs")
         out[name] = overrides
     return out
 
@@ -310,12 +319,12 @@ def _base(path: Path, data: dict[str, Any]) -> dict[str, Any]:
     return base
 
 
-def resolve(base, loading, strains, overrides) -> Scene:
-    """The scene of one (point, loading): base, the loading to the checked strains (fields
-    off unless the base or the point asks), then the point's overrides."""
+def resolve(base, loading, overrides) -> Scene:
+    """The scene of one (point, loading): base, the loading (fields off unless the base or
+    the point asks), then the point's overrides."""
     data = copy.deepcopy(base)
     data.setdefault("output", {}).setdefault("field_interval", 0)
-    data["loading"] = {**loading, "output_strains": list(strains)}
+    data["loading"] = dict(loading)
     for key, value in overrides.items():
         section, _, name = key.partition(".")
         data.setdefault(section, {})[name] = value
@@ -354,7 +363,7 @@ def load_sweep(path: str | Path) -> Sweep:
     for pname, overrides in points.items():
         for lname, loading in loadings.items():
             try:
-                scene = resolve(base, loading, strains, overrides)
+                scene = resolve(base, {**loading, "output_strains": list(strains)}, overrides)
             except SceneError as e:
                 raise SweepError(f"{path}: point {pname!r}, loading {lname!r}: {e}") from None
             folder = Path("runs") / pname / loading_folder(lname)
@@ -365,14 +374,48 @@ def load_sweep(path: str | Path) -> Sweep:
         if text in seen:
             raise SweepError(f"{path}: points {seen[text]!r} and {r.point!r} give the same scene")
         seen[text] = r.point
-    return Sweep(path, strains, loadings, points, tuple(runs), hardness, reference)
+    fit = _fit_runs(path, data.get("fit"), base, points)
+    fit_point = data["fit"]["point"] if fit else None
+    return Sweep(path, strains, loadings, points, tuple(runs), hardness, reference, fit_point, fit)
+
+
+def _fit_runs(path: Path, table: Any, base, points) -> tuple[SweepRun, ...]:
+    """[fit] point = NAME: the Table 1 loadings (study.py) at that point's settings, each
+    to one reported step (strain_step, default 0.01) past the model's impingement."""
+    from sphere_triax.study import LOADINGS, final_strain, loading_name, run_name
+
+    if table is None:
+        return ()
+    if not isinstance(table, dict):
+        _fail(path, "fit", "must be a table: point = NAME")
+    for key in table:
+        if key not in FIT_KEYS:
+            _fail(path, f"fit.{key}", f"unknown key (known: {', '.join(FIT_KEYS)})")
+    name = table.get("point")
+    if name not in points:
+        _fail(path, "fit.point", f"must name a point of the sweep, got {name!r}")
+    step = _number(path, "fit.strain_step", table.get("strain_step", 0.01))
+    material = scene_from_dict(base).material
+    if material.yield_stress is None:
+        _fail(path, "fit", "the base material has no yield_stress: there is no hardness to fit")
+    runs = []
+    for rates in LOADINGS:
+        end = final_strain(rates, material.yield_stress, material.poisson, step)
+        loading = {"rates": list(rates), "final_strain": end, "steps": round(end / step)}
+        try:
+            scene = resolve(base, loading, points[name])
+        except SceneError as e:
+            raise SweepError(f"{path}: fit ({name}, {loading_name(rates)}): {e}") from None
+        folder = Path(FIT_POINT) / run_name(material.yield_stress, material.poisson, rates)
+        runs.append(SweepRun(FIT_POINT, loading_name(rates), scene, folder))
+    return tuple(runs)
 
 
 # ---------------------------------------------------------------------------- selecting
 def select(sweep: Sweep, only=(), part: str | None = None) -> list[SweepRun]:
     """The runs of ``--part k/n`` (every n-th run of the file's order, from the k-th) that
     ``--only`` names (point, loading or point/loading names)."""
-    runs = list(sweep.runs)
+    runs = [*sweep.runs, *sweep.fit_runs]
     if part is not None:
         m = re.fullmatch(r"(\d+)/(\d+)", part.strip())
         if not m or not 1 <= int(m[1]) <= int(m[2]):
@@ -382,10 +425,11 @@ def select(sweep: Sweep, only=(), part: str | None = None) -> list[SweepRun]:
     if only:
         names = set()
         for name in only:
+            every = (*sweep.runs, *sweep.fit_runs)
             known = (
                 name in sweep.points
                 or name in sweep.loadings
-                or any(r.name == name for r in sweep.runs)
+                or any(name in (r.name, r.point) for r in every)
             )
             if not known:
                 some = ", ".join(list(sweep.points)[:6]) + (
