@@ -502,3 +502,35 @@ def test_hardness_fit_over_the_table1_loadings(tmp_path):
     assert (out / "fit" / "table1" / "table1.md").exists()
     models = sorted(r.point for r in front.rows if r.kind == "model")
     assert models == ["model H=150", "model H=182.2"]
+
+
+def test_the_real_front_file_loads():
+    """benchmarks/front.toml: both loadings to 0.15, at least four mesh levels, the axes of
+    issue 8, and a reference pair whose sub-steps nest exactly (ratio 2 in each interval)."""
+    from conftest import REPO
+    from sphere_triax.front import substep_counts
+
+    sweep = load_sweep(REPO / "benchmarks" / "front.toml")
+    assert sweep.strains == (0.05, 0.10, 0.15) and set(sweep.loadings) == {"uniaxial", "1:1:1"}
+    scenes = [r.scene for r in sweep.runs]
+    assert len({s.mesh.size for s in scenes if s.mesh.degree == 2}) >= 4
+    assert {s.mesh.degree for s in scenes} == {1, 2, 3}
+    assert len({s.mesh.resolved_pole_size() for s in scenes if s.mesh.size == 0.08}) >= 3
+    assert len({s.mesh.resolved_quadrature_degree() for s in scenes if s.mesh.degree == 2}) == 3
+    assert {s.solver.linear_solver for s in scenes} == {"mumps", "gamg"}
+    assert any(s.solver.richardson for s in scenes)
+    assert any(s.solver.constitutive_substeps > 1 for s in scenes)
+    assert len({s.contact.penalty_factor for s in scenes}) >= 3
+    assert all(s.material.yield_stress == 100.0 and s.material.poisson == 0.3 for s in scenes)
+    ref = next(r.scene for r in sweep.runs if r.point == sweep.reference)
+    ((fine, _),) = substep_counts(ref, sweep.strains)
+    partner = next(
+        r.scene
+        for r in sweep.runs
+        if r.point != sweep.reference
+        and r.scene.mesh == ref.mesh
+        and r.scene.solver.max_strain_increment == 2 * ref.solver.max_strain_increment
+    )
+    ((coarse, _),) = substep_counts(partner, sweep.strains)
+    assert fine == tuple(2 * c for c in coarse)
+    assert len(sweep.fit_runs) == 4
