@@ -9,6 +9,8 @@ the extrapolation must return the exact limit."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 from pathlib import Path
@@ -68,12 +70,17 @@ def sweep_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep")
     (root / "tiny.toml").write_text(TINY)
     out, results = root / "out", root / "results"
-    code = cli.main(["study", str(root / "tiny.toml"), "--out", str(out), "--part", "1/2", "-q"])
+
+    def study(*args):
+        with contextlib.redirect_stdout(io.StringIO()) as text:
+            code = cli.main(["study", str(root / "tiny.toml"), "--out", str(out), *args, "-q"])
+        return code, text.getvalue()
+
+    code, stdout = study("--part", "1/2")
     part1 = {"code": code, "md": (out / "front.md").read_text(), "mtimes": _mtimes(out)}
-    code = cli.main(
-        ["study", str(root / "tiny.toml"), "--out", str(out), "--results", str(results), "-q"]
-    )
-    whole = {"code": code, "mtimes": _mtimes(out)}
+    part1["stdout"] = stdout
+    code, stdout = study("--results", str(results))
+    whole = {"code": code, "mtimes": _mtimes(out), "stdout": stdout}
     whole["files"] = {n: (out / n).read_bytes() for n in ("front.md", "front.json", "front.png")}
     return {"root": root, "out": out, "results": results, "part1": part1, "whole": whole}
 
@@ -120,9 +127,14 @@ def _expected_errors(out, loading):
 def test_parts_and_rerun_skip_finished_runs(sweep_dir, capsys):
     """Part 1/2 runs every second run (the uniaxial ones) and its table lists the others as
     not run; the whole sweep then runs only those (part 1's run.json untouched); a third
-    call runs nothing."""
+    call runs nothing. One untimed warm-up per kind of run (uniaxial, 1:1:1), none when
+    nothing runs, and no warm-up folder left."""
     out, p1, whole = sweep_dir["out"], sweep_dir["part1"], sweep_dir["whole"]
     assert p1["code"] == 0 and whole["code"] == 0
+    assert p1["stdout"].count("warm-up for") == 1 and "warm-up for de0.01/uniaxial" in p1["stdout"]
+    assert whole["stdout"].count("warm-up for") == 1 and "de0.01/1:1:1: forms" in whole["stdout"]
+    assert "2 runs made, 2 done earlier" in whole["stdout"]
+    assert not list(out.glob(".warm-up*"))
     assert sorted(p1["mtimes"]) == [f"runs/{p}/uniaxial/run.json" for p in sorted(POINTS)]
     assert "runs completed: 2 of 4" in p1["md"]
     assert "Reference: pending" in p1["md"].split("## 1:1:1")[1]
@@ -131,7 +143,7 @@ def test_parts_and_rerun_skip_finished_runs(sweep_dir, capsys):
         assert whole["mtimes"][name] == mtime
     code, stdout, _ = _main(capsys, sweep_dir["root"] / "tiny.toml", "--out", out, "-q")
     assert code == 0
-    assert "sweep: 0 runs made, 4 done earlier" in stdout
+    assert "sweep: 0 runs made, 4 done earlier" in stdout and "warm-up" not in stdout
     assert _mtimes(out) == whole["mtimes"]
     assert json.loads((out / "front.json").read_text())["rows"]  # rewritten, still whole
 

@@ -120,6 +120,11 @@ def _parser() -> argparse.ArgumentParser:
         "--dry-run", action="store_true", help="list the runs, done or not, and their estimates"
     )
     sweep.add_argument("--force", action="store_true", help="run scenes beyond the size limits")
+    sweep.add_argument(
+        "--no-warm-up",
+        action="store_true",
+        help="no untimed tiny run that compiles each kind of run's forms first",
+    )
     return p
 
 
@@ -262,6 +267,7 @@ def _study(args, comm) -> int:
             "--np": args.np != 1,
             "--dry-run": args.dry_run,
             "--force": args.force,
+            "--no-warm-up": args.no_warm_up,
         }
         misplaced = [k for k, v in given.items() if v]
         if misplaced:
@@ -335,7 +341,9 @@ def _sweep(args, comm) -> int:
             )
         print(f"{len(runs)} runs selected; ~{todo / 3600:.2f} h estimated for those to run")
         return 0
-    progress = run_sweep(args.out, runs, args.np, echo=lambda s: print(s, flush=True))
+    progress = run_sweep(
+        args.out, runs, args.np, echo=lambda s: print(s, flush=True), warm_up=not args.no_warm_up
+    )
     command = "sphere-triax " + shlex.join(args.argv)
     front, text = write_front(sweep, args.out, command, args.results)
     if not args.quiet:

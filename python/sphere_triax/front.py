@@ -460,12 +460,13 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         "(a Richardson run: its extrapolated force); max = the largest |error| over those "
         "strains, which the plot and the Pareto set use. Wall: the whole run (meshing, forms, "
         "load stepping; a Richardson run: both of its runs); setup = wall - load stepping "
-        "(meshing, and form compilation when the cache was cold). ms/it: load stepping time "
+        "(meshing, forms). ms/it: load stepping time "
         "per Newton iteration, and its assembly (Jacobian + residual), linear solve (SNES "
         "time - assembly) and history update parts. Memory: peak resident set (ru_maxrss) of "
-        "the run's process, the largest over its MPI ranks, including Python, the libraries "
-        "and form compilation (JIT). Pareto: no other row of the loading is as fast and as "
-        "accurate (`*`).",
+        "the run's process (per process: the largest of its MPI ranks), including Python, "
+        "the libraries and the JIT-compiled forms (their generation too on a cold cache; the "
+        "sweep compiles each kind of run's forms in an untimed warm-up run first). Pareto: "
+        "no other row of the loading is as fast and as accurate (`*`).",
     ]
     if front.fit is not None:
         lines += [

@@ -49,6 +49,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import tomllib
 from dataclasses import dataclass
@@ -485,16 +486,71 @@ class SweepProgress:
     failed: list[str] = dataclasses.field(default_factory=list)
 
 
-def run_sweep(out: Path, runs: list[SweepRun], np: int = 1, echo=print) -> SweepProgress:
+def warm_up_scene(scene: Scene) -> Scene:
+    """A tiny scene with the forms of ``scene`` (degree, quadrature degree, walls, material
+    law, constitutive sub-steps; the numbers are Constants and do not change the code).
+    Run before the first run of its kind, it fills the form cache, so that no timed run
+    pays the JIT compilation (a minute or more the first time)."""
+    m, radius = scene.material, scene.particle.radius
+    material = {"young": m.young, "poisson": m.poisson}
+    if m.yield_stress is not None:
+        material["yield_stress"] = m.yield_stress
+    return scene_from_dict(
+        {
+            "particle": {"radius": radius},
+            "material": material,
+            "loading": {
+                "rates": list(scene.loading.rates),
+                "walls": list(scene.loading.walls),
+                "output_strains": [0.002],
+            },
+            "mesh": {
+                "size": 0.6 * radius,
+                "degree": scene.mesh.degree,
+                "quadrature_degree": scene.mesh.resolved_quadrature_degree(),
+            },
+            "solver": {
+                "max_strain_increment": 0.002,
+                "constitutive_substeps": scene.solver.constitutive_substeps,
+            },
+            "output": {"field_interval": 0},
+        }
+    )
+
+
+def _warm_up(out: Path, scene: Scene, np: int) -> bool:
+    folder = Path(tempfile.mkdtemp(dir=out, prefix=".warm-up."))
+    try:
+        atomic_write_text(folder / INPUT, scene_to_toml(scene))
+        with open(folder / LOG, "w") as log:
+            cmd = worker_command(folder, np)
+            code = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        return code.returncode == 0
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def run_sweep(
+    out: Path, runs: list[SweepRun], np: int = 1, echo=print, warm_up: bool = True
+) -> SweepProgress:
     """Run every run not done yet, one process each, one after the other (timings are
-    only comparable when nothing else runs)."""
+    only comparable when nothing else runs); with ``warm_up``, a tiny run of the same
+    forms first for each kind of run (see :func:`warm_up_scene`), untimed."""
     progress = SweepProgress()
+    warmed: set[str] = set()
     for run in runs:
         folder = Path(out) / run.folder
         if is_done(out, run):
             progress.skipped.append(run.name)
             echo(f"{run.name}: completed earlier, skipped")
             continue
+        kind = scene_to_toml(warm_up_scene(run.scene))
+        if warm_up and kind not in warmed:
+            warmed.add(kind)
+            t0 = time.perf_counter()
+            ok = _warm_up(Path(out), warm_up_scene(run.scene), np)
+            state = "forms compiled or cached" if ok else "FAILED (the run will compile)"
+            echo(f"warm-up for {run.name}: {state}, {time.perf_counter() - t0:.1f} s")
         folder.mkdir(parents=True, exist_ok=True)
         (folder / COST).unlink(missing_ok=True)  # never pair an old cost with a new run
         atomic_write_text(folder / INPUT, scene_to_toml(run.scene))
