@@ -503,7 +503,12 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         notes = [f"{r.point}: {r.note}" for r in front.rows if r.loading == loading and r.note]
         if notes:
             lines += [""] + [f"- {n}" for n in notes]
-    lines += ["", "## Points (scene overrides of the base)", ""]
+    lines += ["", "## Sweep", ""]
+    base = {f"{s}.{k}": v for s, table in sw.base.items() for k, v in table.items()}
+    lines.append("- base: " + (", ".join(f"{k} = {v!r}" for k, v in base.items()) or "defaults"))
+    for name, loading in sw.loadings.items():
+        lines.append(f"- loading {name}: " + ", ".join(f"{k} = {v!r}" for k, v in loading.items()))
+    lines += ["", "Points (scene overrides of the base):", ""]
     for name, overrides in sw.points.items():
         text = ", ".join(f"{k} = {v!r}" for k, v in overrides.items()) or "(the base)"
         lines.append(f"- {name}: {text}")

@@ -115,6 +115,7 @@ class Sweep:
     reference: str | None
     fit_point: str | None = None  # [fit] point: the Table 1 loadings at its settings
     fit_runs: tuple[SweepRun, ...] = ()
+    base: dict[str, Any] = dataclasses.field(default_factory=dict)  # scene keys of every point
 
     def runs_of(self, loading: str) -> list[SweepRun]:
         return [r for r in self.runs if r.loading == loading]
@@ -122,11 +123,13 @@ class Sweep:
 
 # ------------------------------------------------------------------------------ reading
 def _read_toml(path: Path, what: str) -> dict[str, Any]:
+    if path.is_dir():
+        raise SweepError(f"{path}: a folder, not a {what}")
     if not path.is_file():
         raise SweepError(f"{path}: {what} not found")
+    if path.stat().st_size > MAX_SWEEP_BYTES:
+        raise SweepError(f"{path}: too large for a {what} (a TOML text)")
     try:
-        if path.stat().st_size > MAX_SWEEP_BYTES:
-            raise SweepError(f"{path}: too large for a {what} (a TOML text)")
         text = path.read_bytes().decode("utf-8")
         return tomllib.loads(text)
     except OSError as e:
@@ -143,6 +146,8 @@ def _fail(path: Path, key: str, problem: str):
 
 
 def _number(path, key, v, positive=True) -> float:
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 10**15:
+        _fail(path, key, "is too large")
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         _fail(path, key, f"must be a number, got {v!r}")
     if positive and v <= 0:
@@ -377,7 +382,9 @@ def load_sweep(path: str | Path) -> Sweep:
         seen[text] = r.point
     fit = _fit_runs(path, data.get("fit"), base, points)
     fit_point = data["fit"]["point"] if fit else None
-    return Sweep(path, strains, loadings, points, tuple(runs), hardness, reference, fit_point, fit)
+    return Sweep(
+        path, strains, loadings, points, tuple(runs), hardness, reference, fit_point, fit, base
+    )
 
 
 def _fit_runs(path: Path, table: Any, base, points) -> tuple[SweepRun, ...]:
@@ -393,10 +400,12 @@ def _fit_runs(path: Path, table: Any, base, points) -> tuple[SweepRun, ...]:
         if key not in FIT_KEYS:
             _fail(path, f"fit.{key}", f"unknown key (known: {', '.join(FIT_KEYS)})")
     name = table.get("point")
-    if name not in points:
+    if not isinstance(name, str) or name not in points:
         _fail(path, "fit.point", f"must name a point of the sweep, got {name!r}")
     step = _number(path, "fit.strain_step", table.get("strain_step", 0.01))
-    material = scene_from_dict(base).material
+    if step >= 0.5:
+        _fail(path, "fit.strain_step", f"must be < 0.5, got {step!r}")
+    material = resolve(base, {}, points[name]).material  # the point may override it
     if material.yield_stress is None:
         _fail(path, "fit", "the base material has no yield_stress: there is no hardness to fit")
     runs = []
