@@ -101,6 +101,7 @@ def _simulate(scene, out_dir, comm, extra_options, refine=1, coarsen=1, companio
     if companion is not None:
         outcome.companion = companion()
         _attach_estimates(outcome.records, outcome.companion)
+    outcome.timings = dict(problem.timings)  # the companion's problem is not returned
     if writer is not None:
         last = outcome.records[-1]
         writer.write_fields(last.step, last.time, last=True)
