@@ -22,6 +22,10 @@ from synthetic_runs import write_run
 from test_scene import BAD_SCENES
 
 OK = "[loading]\nfinal_strain = 0.02\nsteps = 1\n[mesh]\nsize = 0.25\n"
+#: The scene of the synthetic runs (synthetic_runs.write_run), to resume them with.
+STOPPED_SCENE = (
+    "[material]\nyield_stress = 100.0\npoisson = 0.3\n[loading]\nrates = [1.0, 1.0, 1.0]\n"
+)
 
 
 def _workspace(root):
@@ -32,7 +36,10 @@ def _workspace(root):
     (done / "fields" / "my_notes.txt").write_text("the user's own file\n")
     write_run(root / "done2", rates=(1.0, 1.0, 0.5))
     shutil.copytree(done, root / "done_copy")
-    write_run(root / "stopped", status="stopped", strains=[0.0, 0.01, 0.02])
+    stopped = write_run(root / "stopped", status="stopped", strains=[0.0, 0.01, 0.02])
+    bad_checkpoint = root / "bad_checkpoint"
+    shutil.copytree(stopped, bad_checkpoint)
+    (bad_checkpoint / "checkpoint.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\x00junk" * 20)
     write_run(root / "killed", status=None, fmt="h5")
     elastic = root / "elastic"
     shutil.copytree(done, elastic)
@@ -153,10 +160,22 @@ CASES = [
         ("--out done", "already holds results", "--overwrite"),
     ),
     (
-        "resume",
+        "resume-other-scene",
         {},
         ["run", "ok.toml", "--out", "done", "--resume"],
-        ("resume is not implemented yet",),
+        ("--out done: --resume", "differs", "material.yield_stress = None here, 100.0 there"),
+    ),
+    (
+        "resume-no-checkpoint",
+        {"same.toml": STOPPED_SCENE},
+        ["run", "same.toml", "--out", "stopped", "--resume"],
+        ("--out stopped: --resume", "no checkpoint.h5", "--overwrite"),
+    ),
+    (
+        "resume-corrupt-checkpoint",
+        {"same.toml": STOPPED_SCENE},
+        ["run", "same.toml", "--out", "bad_checkpoint", "--resume"],
+        ("bad_checkpoint/checkpoint.h5", "unreadable checkpoint", "--overwrite"),
     ),
     (
         "scene-in-out",

@@ -13,6 +13,9 @@ Errors end every process with one line on stderr, never a traceback:
   exits 1. Under MPI, an error that may have happened on one rank only ends every rank with
   MPI_Abort, so no rank waits at a collective call for ever.
 
+SIGINT and SIGTERM stop a run at its last converged state on every rank, write it
+(run.json 'interrupted', the checkpoint) and exit 130 or 143, without a traceback.
+
 ``SPHERE_TRIAX_TRACEBACK=1`` adds the traceback of a failure (for developers).
 """
 
@@ -70,7 +73,9 @@ def _parser() -> argparse.ArgumentParser:
         help="replace the results already in --out (only the tool's own files are deleted)",
     )
     again.add_argument(
-        "--resume", action="store_true", help="continue the run in --out (not implemented yet)"
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its checkpoint (same scene; any process count)",
     )
     run.add_argument(
         "--force", action="store_true", help="run a scene beyond the size limits (see check)"
@@ -161,7 +166,8 @@ def _check(args, comm) -> int:
 
 
 def _prepare_run(args):
-    """Everything a run checks before it meshes: scene, options, size, result folder."""
+    """Everything a run checks before it meshes: scene, options, size, result folder.
+    Returns the scene and what to do (run_folder.prepare_run_folder: new, resume, completed)."""
     from sphere_triax.run_folder import prepare_run_folder
 
     scene = load_scene(args.scene)
@@ -170,22 +176,34 @@ def _prepare_run(args):
     too_big = _too_big(scene, args.scene)
     if too_big and not args.force:
         raise UsageError(f"{too_big}; give --force to run it anyway")
-    prepare_run_folder(
-        args.out, overwrite=args.overwrite, resume=args.resume, scene_file=args.scene
+    mode = prepare_run_folder(
+        args.out, overwrite=args.overwrite, resume=args.resume, scene_file=args.scene, scene=scene
     )
-    return scene
+    return scene, mode
 
 
 def _run(args, comm) -> int:
-    scene = _decide_on_rank0(comm, lambda: _prepare_run(args))
+    scene, mode = _decide_on_rank0(comm, lambda: _prepare_run(args))
+    if mode == "completed":
+        if comm.rank == 0:
+            print(f"sphere-triax: {args.out}: the run already completed; nothing to resume")
+        return 0
 
+    from sphere_triax import interrupt
     from sphere_triax.simulation import simulate
 
     logging.basicConfig(
         level=logging.WARNING if args.quiet or comm.rank != 0 else logging.INFO,
         format="%(message)s",
     )
-    outcome, _ = simulate(scene, args.out, comm, dict(args.petsc_option))
+    with interrupt.handling():
+        outcome, _ = simulate(
+            scene, args.out, comm, dict(args.petsc_option), resume=mode == "resume"
+        )
+    if outcome.interrupted:
+        if comm.rank == 0:
+            print(f"sphere-triax: {outcome.message}; results in {args.out}", file=sys.stderr)
+        return interrupt.exit_status(outcome.interrupted)
     if comm.rank == 0:
         _print_table(outcome.records, scene.particle.radius)
         print(f"{outcome.message}; results in {args.out}")
@@ -232,7 +250,8 @@ def _fit_command(args, comm) -> int:
 
 
 def _study(args, comm) -> int:
-    from sphere_triax.run_folder import check_writable
+    from sphere_triax import interrupt
+    from sphere_triax.run_folder import can_resume, check_writable
     from sphere_triax.simulation import simulate
     from sphere_triax.study import is_done, study_scenes
 
@@ -244,17 +263,21 @@ def _study(args, comm) -> int:
     )
     scenes = study_scenes(args.preset)
     failed = []
-    for name, scene in scenes.items():
-        run_dir = out / name
-        if comm.bcast(is_done(run_dir, scene) if comm.rank == 0 else None, root=0):
+    with interrupt.handling():
+        for name, scene in scenes.items():
+            run_dir = out / name
+            if comm.bcast(is_done(run_dir, scene) if comm.rank == 0 else None, root=0):
+                if comm.rank == 0:
+                    print(f"{name}: already completed")
+                continue
+            resume = comm.bcast(can_resume(run_dir, scene) if comm.rank == 0 else None, root=0)
+            outcome, _ = simulate(scene, run_dir, comm, resume=resume)
             if comm.rank == 0:
-                print(f"{name}: already completed")
-            continue
-        outcome, _ = simulate(scene, run_dir, comm)
-        if comm.rank == 0:
-            print(f"{name}: {outcome.message}", flush=True)
-        if not outcome.completed:
-            failed.append(name)
+                print(f"{name}: {outcome.message}", flush=True)
+            if outcome.interrupted:  # the same command continues the study
+                return interrupt.exit_status(outcome.interrupted)
+            if not outcome.completed:
+                failed.append(name)
     allow = bool(failed)  # the fit says which runs stopped early
     status = _decide_on_rank0(
         comm, lambda: _fit([out / n for n in scenes], out / "table1", "first_order", allow)
@@ -300,6 +323,10 @@ def main(argv: list[str] | None = None) -> int:
         if comm.rank == 0:
             print(f"sphere-triax: error: {_one_line(e)}", file=sys.stderr, flush=True)
         return EXIT_FAILURE
+    except KeyboardInterrupt:  # SIGINT before a run installed its handler (interrupt.py)
+        if comm.rank == 0:
+            print("sphere-triax: interrupted (SIGINT)", file=sys.stderr, flush=True)
+        return 130
     except Exception as e:
         return _fail_everywhere(comm, e)
 

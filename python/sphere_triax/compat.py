@@ -57,3 +57,11 @@ def eval_expression(expr, mesh, cells) -> np.ndarray:
     values = np.asarray(expr.eval(mesh, cells))
     shape = tuple(expr.ufl_expression.ufl_shape)
     return values.reshape(len(cells), -1, *shape)
+
+
+def geometry_dofmap(mesh) -> np.ndarray:
+    """Cell -> geometry node array (``geometry.dofmaps[0]`` in 0.10+, ``dofmap`` in 0.9)."""
+    maps = getattr(mesh.geometry, "dofmaps", None)
+    if maps is None:
+        return np.asarray(mesh.geometry.dofmap)
+    return np.asarray(maps(0) if callable(maps) else maps[0])

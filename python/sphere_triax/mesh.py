@@ -8,6 +8,8 @@ the order of the elements.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 from dataclasses import dataclass
 
 import gmsh
@@ -82,8 +84,27 @@ def _pole_refinement(radius: float, scene: Scene) -> None:
     gmsh.option.setNumber("Mesh.MeshSizeMax", spec.size)
 
 
+@contextlib.contextmanager
+def _keep_signal_handlers():
+    """gmsh.initialize puts SIGINT and SIGTERM back to the system default behind Python's
+    back (so a SIGTERM would kill the run without writing its state: interrupt.py); this
+    installs Python's handlers again afterwards."""
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        with contextlib.suppress(ValueError, TypeError):  # not the main thread / not Python's
+            for s, h in handlers.items():
+                signal.signal(s, h)
+
+
 def build_octant(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> OctantMesh:
     """Mesh the octant on rank 0 (deterministic: one gmsh thread, fixed algorithms)."""
+    with _keep_signal_handlers():
+        return _build_octant(scene, comm)
+
+
+def _build_octant(scene: Scene, comm: MPI.Comm) -> OctantMesh:
     radius = scene.particle.radius
     # A fresh gmsh session per mesh: options such as Mesh.MeshSizeMin persist in a session
     # and would make one scene's mesh depend on the scenes meshed before it.

@@ -1,10 +1,16 @@
-"""Result files of a run: curves (CSV and HDF5), fields (XDMF), the resolved scene.
+"""Result files of a run: curves (CSV and HDF5), fields (XDMF), the resolved scene, the
+checkpoint.
 
 Nothing is left half-written looking complete: tabular files are written to a temporary
-name and renamed (after every reported step, so a stopped run keeps what converged), and
-field files grow in ``DIR/fields.partial/`` which is renamed to ``DIR/fields/`` when the run
-ends. ``DIR/run.json`` says whether the run completed and why it stopped; it is written
-last. Only rank 0 writes the small files, and a write that fails there raises
+name and renamed (after every reported step, so a stopped run keeps what converged;
+curves.h5 before curves.csv, so the CSV is never ahead of it), and field files grow in
+``DIR/fields.partial/`` which is renamed to ``DIR/fields/`` when the run ends. Every
+``output.checkpoint_interval`` reported steps, and when a run stops or is interrupted,
+``DIR/checkpoint.h5`` (checkpoint.py) is written after the curves; a completed run deletes
+it. ``DIR/run.json`` says whether the run completed, stopped or was interrupted, and why; it
+is written last. A resumed run rewrites the curves from the checkpoint's records and writes
+its fields as a new segment (``fields_resume<n>.xdmf``: the partition may have changed).
+Only rank 0 writes the small files, and a write that fails there raises
 :class:`~sphere_triax.files.OutputError` on every rank; the XDMF writer is collective. Of an
 earlier run in the same folder only the tool's own files are deleted (run_folder.py).
 The columns of the curves, with their units, are :data:`SCHEMA`.
@@ -25,10 +31,16 @@ from dolfinx import fem
 from dolfinx import io as dio
 from mpi4py import MPI
 
-from sphere_triax import __version__, compat
+from sphere_triax import __version__, checkpoint, compat, interrupt
 from sphere_triax.analysis.stages import stages_report
 from sphere_triax.files import OutputError, atomic_write_text
-from sphere_triax.run_folder import publish_fields, remove_results
+from sphere_triax.run_folder import (
+    CHECKPOINT,
+    clear_for_resume,
+    next_field_segment,
+    publish_fields,
+    remove_results,
+)
 from sphere_triax.scene import Scene, scene_to_toml
 
 
@@ -178,14 +190,23 @@ def _on_rank0(comm: MPI.Comm, write, *args) -> None:
 
 class RunWriter:
     """Writes one run's folder; every method is called on all ranks. Only rank 0 writes the
-    small files; a failed write raises :class:`OutputError` on every rank."""
+    small files; a failed write raises :class:`OutputError` on every rank. ``restart`` (a
+    checkpoint.Restart) continues the folder of an earlier run instead of replacing it."""
 
-    def __init__(self, out_dir: str | Path, scene: Scene, problem, comm: MPI.Comm):
+    def __init__(
+        self,
+        out_dir: str | Path,
+        scene: Scene,
+        problem,
+        comm: MPI.Comm,
+        restart: checkpoint.Restart | None = None,
+    ):
         self.dir = Path(out_dir)
         self.scene = scene
         self.problem = problem
         self.comm = comm
         self.rank0 = comm.rank == 0
+        self.restart = restart
         self.meta = {
             "scene": scene_to_toml(scene),
             "package_version": __version__,
@@ -196,16 +217,38 @@ class RunWriter:
             "mpi_size": comm.size,
             "petsc_options": json.dumps(problem.options, sort_keys=True),
         }
+        self.resumes = [] if restart is None else list(restart.resumes)
+        segment = None
+        if restart is not None:
+            last = restart.records[-1]
+            self.resumes.append(
+                {
+                    "from_step": last.step,
+                    "from_strain": scene.loading.strain_at(
+                        restart.loading.time / scene.time_scale()
+                    ),
+                    "mpi_size": comm.size,
+                }
+            )
+            segment = comm.bcast(next_field_segment(self.dir) if self.rank0 else None, root=0)
         _on_rank0(comm, self._start)
         self._fields = None
         if scene.output.field_interval > 0:
-            path = self.dir / "fields.partial" / "fields.xdmf"
-            self._fields = FieldWriter(path, problem, comm)
-        self._last_field_step = -1
+            name = "fields.xdmf" if segment is None else f"fields_resume{segment}.xdmf"
+            self._fields = FieldWriter(self.dir / "fields.partial" / name, problem, comm)
+        self._last_field_step = -1 if restart is None else restart.records[-1].step
+        self._checkpoints = None
+        if scene.output.checkpoint_interval > 0:
+            self._checkpoints = checkpoint.StateLayout(problem)
+        if restart is not None:  # the curves as far as the checkpoint (they may be ahead)
+            self.write_curves(restart.records, "running", restart.loading.wall_time)
 
     def _start(self) -> None:
         self.dir.mkdir(parents=True, exist_ok=True)
-        remove_results(self.dir)  # the tool's files of an earlier run; never the user's
+        if self.restart is None:
+            remove_results(self.dir)  # the tool's files of an earlier run; never the user's
+        else:
+            clear_for_resume(self.dir)  # stale temporaries, the old run.json and stages.json
         (self.dir / "fields.partial").mkdir(exist_ok=True)
         atomic_write_text(self.dir / "scene.toml", self.meta["scene"])
 
@@ -214,14 +257,6 @@ class RunWriter:
 
     def _write_curves(self, records, status: str, wall_time: float) -> None:
         cols = self._columns(records)
-        columns = tuple(c for c in CSV_COLUMNS if c in cols)
-        lines = [",".join(columns)]
-        for k in range(len(records)):
-            row = [cols[c][k] for c in columns]
-            lines.append(
-                ",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row)
-            )
-        atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
         tmp = self.dir / "curves.h5.tmp"
         with h5py.File(tmp, "w") as f:
             for name, values in cols.items():
@@ -230,7 +265,17 @@ class RunWriter:
                 f.attrs[k] = v
             f.attrs["status"] = status
             f.attrs["wall_time"] = wall_time
+            f.attrs["resumes"] = json.dumps(self.resumes)
         os.replace(tmp, self.dir / "curves.h5")
+        # the CSV second: a kill between the two leaves it behind curves.h5, never ahead
+        columns = tuple(c for c in CSV_COLUMNS if c in cols)
+        lines = [",".join(columns)]
+        for k in range(len(records)):
+            row = [cols[c][k] for c in columns]
+            lines.append(
+                ",".join(str(int(v)) if isinstance(v, np.integer) else repr(float(v)) for v in row)
+            )
+        atomic_write_text(self.dir / "curves.csv", "\n".join(lines) + "\n")
 
     def _columns(self, records) -> dict[str, np.ndarray]:
         rates = self.scene.loading.rates
@@ -244,12 +289,34 @@ class RunWriter:
             self._fields.write(time)
             self._last_field_step = step
 
+    def write_checkpoint(self, loading, records, final: bool = False) -> None:
+        """The restart file, every ``checkpoint_interval`` reported steps (``final``: now).
+        Collective: the state is gathered to rank 0, which writes it."""
+        interval = self.scene.output.checkpoint_interval
+        if self._checkpoints is None or loading is None:
+            return
+        if not final and records[-1].step % interval != 0:
+            return
+        data = checkpoint.gather_state(
+            self.problem, self._checkpoints, loading, records, self.resumes
+        )
+        _on_rank0(self.comm, checkpoint.write_file, self.dir / CHECKPOINT, data)
+
     def finish(self, outcome, wall_time: float) -> None:
+        """Close the fields, then the curves, the checkpoint (or its removal), the stages
+        and run.json, in that order: whatever a kill interrupts, the files agree."""
         if self._fields is not None:
             self._fields.close()
         self.comm.barrier()
-        status = "completed" if outcome.completed else "stopped"
+        if outcome.completed:
+            status = "completed"
+        else:
+            status = "interrupted" if outcome.interrupted else "stopped"
         self.write_curves(outcome.records, status, wall_time)
+        if outcome.completed:
+            _on_rank0(self.comm, (self.dir / CHECKPOINT).unlink, True)
+        else:
+            self.write_checkpoint(outcome.state, outcome.records, final=True)
         _on_rank0(self.comm, self._finish, outcome, status, wall_time)
 
     def _finish(self, outcome, status: str, wall_time: float) -> None:
@@ -263,12 +330,28 @@ class RunWriter:
             self.problem.material_bulk_modulus,
         )
         atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
+        last = outcome.records[-1]
         summary = {
             "status": status,
             "message": outcome.message,
             "reported_steps": len(outcome.records) - 1,
+            "last_converged_step": last.step,
+            "last_converged_strain": self.scene.loading.strain_at(
+                last.time / self.scene.time_scale()
+            ),
             "wall_time_s": wall_time,
             **{k: v for k, v in self.meta.items() if k != "scene"},
         }
+        if outcome.interrupted:
+            summary["signal"] = interrupt.name(outcome.interrupted)
+        if not outcome.completed and self._checkpoints is not None and outcome.state:
+            time_scale = self.scene.time_scale()
+            summary["checkpoint"] = {
+                "file": CHECKPOINT,
+                "strain": self.scene.loading.strain_at(outcome.state.time / time_scale),
+                "resume": "sphere-triax run SCENE --out DIR --resume",
+            }
+        if self.resumes:
+            summary["resumes"] = self.resumes
         # last: a run.json saying 'completed' means every other file is complete
         atomic_write_text(self.dir / "run.json", json.dumps(summary, indent=2) + "\n")

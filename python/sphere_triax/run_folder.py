@@ -1,30 +1,49 @@
-"""What a run folder holds, which of its files the tool may replace, and whether a folder
-can be fitted (pure Python; h5py only to read curves).
+"""What a run folder holds, which of its files the tool may replace, whether a run in it
+can be resumed, and whether it can be fitted (pure Python; h5py only to read curves and
+a checkpoint's attributes).
 
 The tool writes a fixed set of names (:data:`RESULT_FILES`, and inside :data:`FIELD_DIRS`
-only :data:`FIELD_FILES`); anything else in the folder is the user's and is never deleted.
-``sphere-triax run`` refuses a folder that already holds results unless told to replace
-them, and checks that it can write there before it meshes anything. ``sphere-triax fit``
+only :data:`FIELD_FILES` and the resumed runs' segments :data:`FIELD_SEGMENT`); anything
+else in the folder is the user's and is never deleted. ``sphere-triax run`` refuses a
+folder that already holds results unless told to replace them (``--overwrite``) or to
+continue them (``--resume``, from ``checkpoint.h5``, with the same resolved scene), and
+checks that it can write there before it meshes anything. ``sphere-triax fit``
 refuses runs that did not complete, the same run given twice, and unreadable files, each
 with one line naming the folder or file. New result files must be added to the lists here.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-#: Files the tool writes at the top of a run folder (curves.h5.tmp: the HDF5 temporary).
-RESULT_FILES = ("scene.toml", "curves.csv", "curves.h5", "curves.h5.tmp", "stages.json", "run.json")
+#: The restart file (checkpoint.py) and the version of its layout.
+CHECKPOINT = "checkpoint.h5"
+CHECKPOINT_FORMAT = "sphere-triax checkpoint 1"
+#: Files the tool writes at the top of a run folder (*.tmp: the HDF5 temporaries).
+RESULT_FILES = (
+    "scene.toml",
+    "curves.csv",
+    "curves.h5",
+    "curves.h5.tmp",
+    "stages.json",
+    "run.json",
+    CHECKPOINT,
+    f"{CHECKPOINT}.tmp",
+)
 #: Folders of field output: fields.partial/ while the run goes, renamed to fields/ at the end.
 FIELD_DIRS = ("fields", "fields.partial")
 #: Files the tool writes inside the field folders (the XDMF file and its HDF5 heavy data).
 FIELD_FILES = ("fields.xdmf", "fields.h5")
+#: The field files of the n-th resume: a new segment, since the partition may have changed.
+FIELD_SEGMENT = re.compile(r"fields_resume([1-9][0-9]*)\.(xdmf|h5)")
 
 
 class RunFolderError(ValueError):
@@ -38,14 +57,45 @@ def _temporaries(folder: Path) -> list[Path]:
     return [p for name in RESULT_FILES for p in folder.glob(f".{name}.*.tmp") if p.is_file()]
 
 
+def _field_files(sub: Path) -> list[Path]:
+    """The tool's files in one field folder (the user's are left out)."""
+    if not sub.is_dir():
+        return []
+    own = [sub / n for n in FIELD_FILES if (sub / n).is_file()]
+    own += sorted(p for p in sub.iterdir() if FIELD_SEGMENT.fullmatch(p.name) and p.is_file())
+    return own
+
+
 def existing_results(folder: str | Path) -> list[str]:
     """Names (relative to ``folder``) of the tool's results already there."""
     folder = Path(folder)
     found = [n for n in RESULT_FILES if (folder / n).exists()]
     for d in FIELD_DIRS:
-        found += [f"{d}/{n}" for n in FIELD_FILES if (folder / d / n).exists()]
+        found += [f"{d}/{p.name}" for p in _field_files(folder / d)]
     found += [p.name for p in _temporaries(folder)]
     return found
+
+
+def next_field_segment(folder: str | Path) -> int:
+    """Number of the next resume segment: one more than the highest in either field folder."""
+    numbers = [
+        int(m.group(1))
+        for d in FIELD_DIRS
+        for p in _field_files(Path(folder) / d)
+        if (m := FIELD_SEGMENT.fullmatch(p.name))
+    ]
+    return max(numbers, default=0) + 1
+
+
+def clear_for_resume(folder: str | Path) -> None:
+    """Before a resumed run goes on: delete the stale temporaries of a killed run and the
+    end-of-run files (run.json, stages.json) that the resumed run writes again."""
+    folder = Path(folder)
+    for p in _temporaries(folder):
+        p.unlink()
+    for n in RESULT_FILES:
+        if n.endswith(".tmp") or n in ("run.json", "stages.json"):
+            (folder / n).unlink(missing_ok=True)
 
 
 def remove_results(folder: str | Path) -> None:
@@ -62,9 +112,8 @@ def remove_results(folder: str | Path) -> None:
         sub = folder / d
         if not sub.is_dir():
             continue
-        for n in FIELD_FILES:
-            if (sub / n).is_file():
-                (sub / n).unlink()
+        for p in _field_files(sub):
+            p.unlink()
         if not any(sub.iterdir()):
             sub.rmdir()
 
@@ -118,11 +167,25 @@ def check_creatable(folder: str | Path, option: str = "--out") -> None:
         raise RunFolderError(f"{option} {folder}: cannot write in {parent} (permission denied)")
 
 
+def scene_digest(scene_text: str) -> str:
+    """SHA-256 of a resolved scene's TOML text (what a checkpoint is tied to)."""
+    return hashlib.sha256(scene_text.encode()).hexdigest()
+
+
 def prepare_run_folder(
-    folder: str | Path, *, overwrite: bool, resume: bool, scene_file: str | Path | None = None
-) -> None:
+    folder: str | Path,
+    *,
+    overwrite: bool,
+    resume: bool,
+    scene_file: str | Path | None = None,
+    scene=None,
+) -> str:
     """The checks ``sphere-triax run`` makes before meshing: never replace results unless
-    told, and the folder must be writable. The writer deletes the old results itself."""
+    told, and the folder must be writable. The writer deletes the old results itself.
+
+    Returns what the run does: ``"new"`` (a fresh run), ``"resume"`` (from the folder's
+    checkpoint; needs ``scene``, which must equal the folder's resolved scene) or
+    ``"completed"`` (``--resume`` of a run that already completed: nothing to do)."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise RunFolderError(f"--out {folder}: exists and is not a folder")
@@ -133,14 +196,97 @@ def prepare_run_folder(
         )
     found = existing_results(folder)
     if found and resume:
-        raise RunFolderError(f"--out {folder}: --resume: resume is not implemented yet")
+        mode = _resume_mode(folder, scene, scene_file)
+        check_writable(folder)
+        return mode
     if found and not overwrite:
         shown = ", ".join(found[:4]) + (", ..." if len(found) > 4 else "")
         raise RunFolderError(
             f"--out {folder}: already holds results ({shown}); give --overwrite to replace "
-            "them (other files are kept) or choose another folder"
+            "them (other files are kept), --resume to continue them, or choose another folder"
         )
     check_writable(folder)
+    return "new"
+
+
+def _resume_mode(folder: Path, scene, scene_file) -> str:
+    """``resume`` or ``completed`` for ``--resume`` into a folder with results, or the one
+    line that says why it cannot be resumed."""
+    from sphere_triax.scene import (  # noqa: PLC0415
+        SceneError,
+        load_scene,
+        scene_to_dict,
+        scene_to_toml,
+    )
+
+    where = f"--out {folder}: --resume"
+    resolved = folder / "scene.toml"
+    if not resolved.is_file():
+        raise RunFolderError(f"{where}: no scene.toml there (not a run of this tool)")
+    try:
+        theirs = load_scene(resolved)
+    except SceneError as e:
+        raise RunFolderError(f"{where}: {e}") from None
+    if scene is not None and theirs != scene:
+        diff = _first_difference(scene_to_dict(scene), scene_to_dict(theirs))
+        raise RunFolderError(
+            f"{where}: {scene_file or 'the scene'} differs from the run's resolved scene "
+            f"{resolved} ({diff}); resume with that scene, or give --overwrite"
+        )
+    if run_status(folder) == "completed":
+        return "completed"
+    checkpoint = folder / CHECKPOINT
+    if not checkpoint.is_file():
+        raise RunFolderError(
+            f"{where}: no {CHECKPOINT} to resume from (output.checkpoint_interval = 0, or "
+            "killed before the first one); give --overwrite to start again"
+        )
+    _check_checkpoint(checkpoint, scene_to_toml(theirs))
+    return "resume"
+
+
+def _first_difference(mine: dict, theirs: dict) -> str:
+    for section in mine:
+        a, b = mine[section], theirs.get(section, {})
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                return f"{section}.{key} = {a.get(key)!r} here, {b.get(key)!r} there"
+    return "they differ"
+
+
+def _check_checkpoint(path: Path, scene_text: str) -> None:
+    """The checkpoint's format and scene digest (the fields are checked when read)."""
+    import h5py  # noqa: PLC0415
+
+    try:
+        with h5py.File(path, "r") as f:
+            fmt, digest = f.attrs.get("format"), f.attrs.get("scene_sha256")
+    except OSError as e:
+        raise RunFolderError(
+            f"{path}: unreadable checkpoint ({_reason(e)}); give --overwrite to start again"
+        ) from None
+    if fmt != CHECKPOINT_FORMAT:
+        raise RunFolderError(
+            f"{path}: not a checkpoint of this tool (format {fmt!r}); give --overwrite to start "
+            "again"
+        )
+    if digest != scene_digest(scene_text):
+        raise RunFolderError(
+            f"{path}: written for another scene than the folder's scene.toml; give --overwrite "
+            "to start again"
+        )
+
+
+def can_resume(folder: str | Path, scene) -> bool:
+    """A run of ``scene`` in ``folder`` that did not complete and left a usable checkpoint
+    (what ``study`` continues instead of starting again)."""
+    folder = Path(folder)
+    if not (folder / CHECKPOINT).is_file():
+        return False
+    try:
+        return _resume_mode(folder, scene, None) == "resume"
+    except RunFolderError:
+        return False
 
 
 # ------------------------------------------------------------------------------- fit inputs

@@ -150,6 +150,8 @@ class Output:
     """What is written besides the curves."""
 
     field_interval: int = 5  # write fields every n reported steps (and the last); 0 = never
+    # restart file every n reported steps (and when a run stops or is interrupted); 0 = never
+    checkpoint_interval: int = 1
 
 
 @dataclass(frozen=True)
@@ -404,6 +406,8 @@ def _validate(scene: Scene) -> None:
         _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
     if o.field_interval < 0:
         _fail("output.field_interval", f"must be >= 0, got {o.field_interval}")
+    if o.checkpoint_interval < 0:
+        _fail("output.checkpoint_interval", f"must be >= 0, got {o.checkpoint_interval}")
 
 
 def _same(a: float, b: float) -> bool:

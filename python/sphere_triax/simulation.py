@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from sphere_triax import checkpoint, interrupt
 from sphere_triax.mesh import build_octant
 from sphere_triax.output import RunWriter
 from sphere_triax.scene import Scene
@@ -23,8 +24,14 @@ def simulate(
     out_dir: str | Path | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
     extra_options: dict[str, str] | None = None,
+    resume: bool = False,
 ) -> tuple[RunOutcome, ParticleProblem]:
     """Run ``scene``; with ``out_dir`` write its result folder as the steps converge.
+
+    ``resume`` continues the run in ``out_dir`` from its checkpoint (the caller has checked
+    that the folder's scene is ``scene``: run_folder.prepare_run_folder), at any process
+    count. A SIGINT/SIGTERM (interrupt.py) ends the run at its last converged state, which
+    is written like a stopped run's (status 'interrupted'); ``outcome.interrupted`` says so.
 
     With ``solver.richardson`` the scene runs twice: at twice its sub-step (no output) and
     at its sub-step, each sub-step of the first halved exactly; every record of the second
@@ -32,14 +39,29 @@ def simulate(
     benchmarks/results/step_accuracy.md) and its difference to the raw force. On one
     process the two runs follow each other; on several, the processes split in two halves
     that run them at the same time (the fine run on the half holding rank 0), so on 2 cores
-    the pair costs about the wall time of its fine run alone."""
+    the pair costs about the wall time of its fine run alone. A resumed Richardson run runs
+    its coarse companion again from the start (it writes nothing, so it has no checkpoint)
+    and its fine run from the checkpoint."""
     if not scene.solver.richardson:
-        return _simulate(scene, out_dir, comm, extra_options)
+        return _simulate(scene, out_dir, comm, extra_options, resume=resume)
     if comm.size == 1:
         log.info("Richardson: the run at twice the sub-step first")
-        coarse, _ = _simulate(scene, None, comm, extra_options, refine=1, coarsen=2)
+        coarse, problem = _simulate(scene, None, comm, extra_options, refine=1, coarsen=2)
+        if coarse.interrupted:
+            coarse.message = (
+                f"interrupted by {interrupt.name(coarse.interrupted)} during the Richardson "
+                "companion run (it writes nothing; the result folder is as it was)"
+            )
+            return coarse, problem
         return _simulate(
-            scene, out_dir, comm, extra_options, refine=2, coarsen=2, companion=lambda: coarse
+            scene,
+            out_dir,
+            comm,
+            extra_options,
+            refine=2,
+            coarsen=2,
+            companion=lambda: coarse,
+            resume=resume,
         )
     fine_size = (comm.size + 1) // 2
     coarse_root = fine_size  # world rank of the coarse half's first process
@@ -54,6 +76,7 @@ def simulate(
             refine=2,
             coarsen=2,
             companion=lambda: comm.bcast(None, root=coarse_root),
+            resume=resume,
         )
     else:
         coarse, problem = _simulate(scene, None, half, extra_options, refine=1, coarsen=2)
@@ -74,10 +97,13 @@ def _attach_estimates(records, coarse: RunOutcome) -> None:
         record.force_error = record.force_estimate - record.force
 
 
-def _simulate(scene, out_dir, comm, extra_options, refine=1, coarsen=1, companion=None):
+def _simulate(
+    scene, out_dir, comm, extra_options, refine=1, coarsen=1, companion=None, resume=False
+):
     """One run. ``refine``/``coarsen`` scale its sub-steps (see run_loading); ``companion``
     returns the coarse run of a Richardson pair, called once this run's steps are done,
-    before the result folder is finished (the running curves lack the estimates)."""
+    before the result folder is finished (the running curves lack the estimates).
+    ``resume``: from the checkpoint in ``out_dir``."""
     t0 = time.perf_counter()
     octant = build_octant(scene, comm)
     problem = ParticleProblem(scene, octant, extra_options)
@@ -89,21 +115,42 @@ def _simulate(scene, out_dir, comm, extra_options, refine=1, coarsen=1, companio
         "elastoplastic" if scene.plastic else "elastic",
         problem.walls.penalty.value,
     )
-    writer = RunWriter(out_dir, scene, problem, comm) if out_dir is not None else None
+    restart = None
+    if resume and out_dir is not None:
+        restart = checkpoint.restore(Path(out_dir) / checkpoint.CHECKPOINT, problem)
+        for record in restart.records:  # a Richardson run attaches them again at its end
+            record.force_estimate = record.force_error = None
+        t0 -= restart.loading.wall_time
+        log.info(
+            "resumed from %s at reported step %d, time %.6g s (written on %d processes)",
+            checkpoint.CHECKPOINT,
+            restart.records[-1].step,
+            restart.loading.time,
+            restart.mpi_size,
+        )
+    writer = RunWriter(out_dir, scene, problem, comm, restart) if out_dir is not None else None
 
-    def on_record(record, outcome):
+    def on_record(record, outcome, loading):
         if writer is None:
             return
         writer.write_fields(record.step, record.time)
         writer.write_curves(outcome.records, "running", time.perf_counter() - t0)
+        writer.write_checkpoint(loading, outcome.records)
 
-    outcome = run_loading(problem, on_record, refine=refine, coarsen=coarsen)
-    if companion is not None:
+    outcome = run_loading(
+        problem,
+        on_record,
+        refine=refine,
+        coarsen=coarsen,
+        resume=None if restart is None else (restart.loading, restart.records),
+    )
+    if companion is not None:  # collective with the coarse half: called even if interrupted
         outcome.companion = companion()
         _attach_estimates(outcome.records, outcome.companion)
     if writer is not None:
         last = outcome.records[-1]
-        writer.write_fields(last.step, last.time, last=True)
+        if not outcome.interrupted:  # shut down quickly: the fields of the last record are
+            writer.write_fields(last.step, last.time, last=True)  # not worth a SIGKILL
         writer.finish(outcome, time.perf_counter() - t0)
     log.info("%s (%.1f s)", outcome.message, time.perf_counter() - t0)
     return outcome, problem

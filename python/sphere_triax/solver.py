@@ -23,7 +23,7 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from sphere_triax import compat
+from sphere_triax import compat, interrupt
 from sphere_triax.contact import RigidWalls
 from sphere_triax.material import (
     J2Plasticity,
@@ -84,6 +84,7 @@ class StepResult:
     iterations: int
     reason: int
     residual_norms: list[float]
+    interrupted: int = 0  # the signal that stopped this solve (interrupt.py), 0 = none
 
 
 class ParticleProblem:
@@ -227,8 +228,20 @@ class ParticleProblem:
         if self.scene.solver.linear_solver == "gamg":
             self.A.setNearNullSpace(self._rigid_body_modes())
         self._residual_norms: list[float] = []
-        snes.setMonitor(lambda _s, _it, norm: self._residual_norms.append(float(norm)))
+        self._interrupted = 0
+        snes.setMonitor(self._monitor)
         self.snes = snes
+
+    def _monitor(self, snes, _it, norm) -> None:
+        """Record the residual norm; stop Newton on every rank at once when any rank got
+        SIGINT/SIGTERM (the allreduce makes it collective), so a run ends within one Newton
+        iteration of the signal. The reason is only the way out: the stepping reads
+        :attr:`StepResult.interrupted` and does not count the step as failed."""
+        self._residual_norms.append(float(norm))
+        signum = interrupt.collective(self.comm)
+        if signum:
+            self._interrupted = signum
+            snes.setConvergedReason(PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN)
 
     def _rigid_body_modes(self):
         """Translations and rotations: the near-nullspace GAMG needs for elasticity."""
@@ -290,6 +303,7 @@ class ParticleProblem:
         """Newton from the current displacement; on failure ``u`` holds the failed iterate
         (the caller restores a checkpoint)."""
         self._residual_norms.clear()
+        self._interrupted = 0
         self.u.x.petsc_vec.copy(self.x)
         t0 = time.perf_counter()
         self.snes.solve(None, self.x)
@@ -299,7 +313,8 @@ class ParticleProblem:
         norms = list(self._residual_norms)
         finite = bool(np.all(np.isfinite(self.u.x.array)))
         finite = self.comm.allreduce(finite, op=MPI.LAND)
-        return StepResult(reason > 0 and finite, self.snes.getIterationNumber(), reason, norms)
+        its = self.snes.getIterationNumber()
+        return StepResult(reason > 0 and finite, its, reason, norms, self._interrupted)
 
     def commit(self) -> None:
         """Advance the history to the converged state (no-op for elastic scenes)."""

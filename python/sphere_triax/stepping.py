@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sphere_triax import interrupt
 from sphere_triax.plastic_zones import PlasticZones
-from sphere_triax.solver import ParticleProblem
+from sphere_triax.solver import ParticleProblem, ProblemState
 
 log = logging.getLogger("sphere_triax")
 
@@ -54,12 +55,34 @@ class StepRecord:
 
 
 @dataclass
+class LoadingState:
+    """Where the load stepping stands between two sub-steps: with the problem's fields, all
+    that the next sub-step depends on (a checkpoint holds it; checkpoint.py)."""
+
+    step: int  # the reported interval in progress (1 = the first; len(report) + 1 = done)
+    time: float  # the converged time, s
+    dt: float | None  # the next sub-step, s (None before the first)
+    #: inside the interval: its start (sub-step clamp, predictor reset at a reversal) is
+    #: done and the counters below are its own; False: the interval has not started
+    started: bool = False
+    newton_iterations: int = 0  # since the last record
+    substeps: int = 0
+    cutbacks: int = 0
+    previous: ProblemState | None = None  # the converged state before, for the predictor
+    wall_time: float = 0.0  # elapsed run time, s
+
+
+@dataclass
 class RunOutcome:
     completed: bool
     message: str
     records: list[StepRecord] = field(default_factory=list)
     #: the run at twice the sub-step that a Richardson run extrapolates from (else None)
     companion: RunOutcome | None = None
+    #: the signal (SIGINT, SIGTERM) that interrupted the run, 0 = none
+    interrupted: int = 0
+    #: where the stepping ended: the last converged state (what a final checkpoint holds)
+    state: LoadingState | None = None
 
 
 def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
@@ -85,45 +108,83 @@ def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int,
 
 def run_loading(
     problem: ParticleProblem,
-    on_record: Callable[[StepRecord, RunOutcome], None] | None = None,
+    on_record: Callable[[StepRecord, RunOutcome, LoadingState], None] | None = None,
     refine: int = 1,
     coarsen: int = 1,
+    resume: tuple[LoadingState, list[StepRecord]] | None = None,
 ) -> RunOutcome:
     """Drive the walls through the scene's reported strains; returns every converged record.
 
     Each reported interval gets ``refine * ceil(interval / (coarsen * max_strain_increment))``
     equal sub-steps, so the runs (refine, coarsen) = (2, 2) and (1, 2) are a pair whose
     first halves every sub-step of the second exactly (what Richardson extrapolation
-    needs); (1, 1) is a plain run."""
+    needs); (1, 1) is a plain run. ``on_record`` gets each record with the state the
+    stepping goes on from. ``resume`` = (state, records so far) continues a run whose
+    fields the problem already holds (a restored checkpoint) exactly where it was. A
+    signal (interrupt.py) stops the run at its last converged state, on every rank."""
     scene = problem.scene
+    comm = problem.comm
     report = scene.report_times()
     targets = [t for t, _, _ in report]
     strains = [e for _, e, _ in report]
     segments = [seg for _, _, seg in report]
-    t0 = _time.perf_counter()
     outcome = RunOutcome(completed=False, message="")
-    problem.set_time(0.0)
     zones = PlasticZones(problem) if problem.history else None
-    outcome.records.append(measure(problem, zones, 0, 0, 0, 0, t0))
-    if on_record:
-        on_record(outcome.records[-1], outcome)
+    if resume is None:
+        t0 = _time.perf_counter()
+        problem.set_time(0.0)
+        loading = LoadingState(step=1, time=0.0, dt=None)
+        outcome.records.append(measure(problem, zones, 0, 0, 0, 0, t0))
+        if on_record:
+            on_record(outcome.records[-1], outcome, loading)
+    else:
+        loading, records = resume
+        t0 = _time.perf_counter() - loading.wall_time
+        outcome.records = list(records)
+        problem.set_time(loading.time)
 
-    t = 0.0
-    previous_target = 0.0
+    t, dt, previous = loading.time, loading.dt, loading.previous
     dt_max = coarsen * scene.solver.max_strain_increment * scene.time_scale()
     max_cutbacks = scene.solver.max_cutbacks
     hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
-    previous = None  # the converged state before the current one, for the predictor
-    dt = None
-    for k, (target, strain) in enumerate(zip(targets, strains, strict=True), start=1):
-        if k > 1 and segments[k - 1] != segments[k - 2]:
-            previous = None  # the walls reverse: do not extrapolate across the turn
+
+    def state_now(k, started=True):
+        return LoadingState(
+            k, t, dt, started, its_total, substeps, cutbacks, previous, _time.perf_counter() - t0
+        )
+
+    def interrupted(k, signum):
+        strain_now = scene.loading.strain_at(t / scene.time_scale())
+        outcome.interrupted = signum
+        outcome.state = state_now(k)
+        outcome.message = (
+            f"interrupted by {interrupt.name(signum)} at strain {strain_now:.6g}; last "
+            f"reported step {outcome.records[-1].step} (resume continues from strain "
+            f"{strain_now:.6g})"
+        )
+        return outcome
+
+    for k in range(loading.step, len(targets) + 1):
+        target, strain = targets[k - 1], strains[k - 1]
+        previous_target = targets[k - 2] if k > 1 else 0.0
         interval = target - previous_target
         nominal = interval / (refine * max(1, math.ceil(interval / dt_max - 1e-9)))
         floor = nominal / 2**max_cutbacks
-        dt = nominal if dt is None else min(max(dt, floor), nominal)
-        its_total = substeps = cutbacks = 0
+        if k == loading.step and loading.started:
+            its_total, substeps, cutbacks = (
+                loading.newton_iterations,
+                loading.substeps,
+                loading.cutbacks,
+            )
+        else:
+            if k > 1 and segments[k - 1] != segments[k - 2]:
+                previous = None  # the walls reverse: do not extrapolate across the turn
+            dt = nominal if dt is None else min(max(dt, floor), nominal)
+            its_total = substeps = cutbacks = 0
         while target - t > 1e-12 * targets[-1]:
+            signum = interrupt.collective(comm)
+            if signum:
+                return interrupted(k, signum)
             dt_try = min(dt, target - t)
             # Do not leave a sliver smaller than a tenth of the step before the target.
             if target - (t + dt_try) < 0.1 * dt_try:
@@ -149,6 +210,8 @@ def run_loading(
                 dt = dt_try if result.iterations > hard else min(GROWTH * dt_try, nominal)
                 continue
             problem.restore(state)
+            if result.interrupted:  # the signal stopped Newton: not a failed step
+                return interrupted(k, result.interrupted)
             cutbacks += 1
             log.info(
                 "step %d strain %.6f: diverged (reason %d) after %d iterations; cutback %d",
@@ -158,8 +221,9 @@ def run_loading(
                 result.iterations,
                 cutbacks,
             )
-            dt = 0.5 * dt_try
-            if dt < floor * (1 - 1e-9):
+            if 0.5 * dt_try < floor * (1 - 1e-9):
+                dt = dt_try  # a resume tries this sub-step again (with other options, say)
+                outcome.state = state_now(k)
                 strain_now = scene.loading.strain_at(t / scene.time_scale())
                 outcome.message = (
                     f"stopped at strain {strain_now:.6g} (target {strain:.6g}): Newton did not "
@@ -168,10 +232,12 @@ def run_loading(
                     "halvings of the nominal one"
                 )
                 return outcome
-        previous_target = target
+            dt = 0.5 * dt_try
         outcome.records.append(measure(problem, zones, k, its_total, substeps, cutbacks, t0))
+        its_total = substeps = cutbacks = 0
+        outcome.state = state_now(k + 1, started=False)
         if on_record:
-            on_record(outcome.records[-1], outcome)
+            on_record(outcome.records[-1], outcome, outcome.state)
     outcome.completed = True
     outcome.message = f"completed: strain {strains[-1]:.6g} reached"
     return outcome
