@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import time as _time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,6 +189,10 @@ def _on_rank0(comm: MPI.Comm, write, *args) -> None:
         raise OutputError(f"cannot write the results: {error}")
 
 
+#: Largest share of the run time spent on checkpoints (see RunWriter.write_checkpoint).
+CHECKPOINT_BUDGET = 0.04
+
+
 class RunWriter:
     """Writes one run's folder; every method is called on all ranks. Only rank 0 writes the
     small files; a failed write raises :class:`OutputError` on every rank. ``restart`` (a
@@ -240,6 +245,8 @@ class RunWriter:
         self._checkpoints = None
         if scene.output.checkpoint_interval > 0:
             self._checkpoints = checkpoint.StateLayout(problem)
+        self._checkpoint_cost = 0.0  # s, the last checkpoint's (rank 0's clock)
+        self._checkpoint_end = _time.perf_counter()
         if restart is not None:  # the curves as far as the checkpoint (they may be ahead)
             self.write_curves(restart.records, "running", restart.loading.wall_time)
 
@@ -290,17 +297,27 @@ class RunWriter:
             self._last_field_step = step
 
     def write_checkpoint(self, loading, records, final: bool = False) -> None:
-        """The restart file, every ``checkpoint_interval`` reported steps (``final``: now).
-        Collective: the state is gathered to rank 0, which writes it."""
+        """The restart file, every ``checkpoint_interval`` reported steps, but not before
+        the run has worked 1 / CHECKPOINT_BUDGET times as long as the last checkpoint took
+        (so checkpoints never cost more than that share of the run, however cheap a step);
+        ``final``: now. Collective: the state is gathered to rank 0, which writes it."""
         interval = self.scene.output.checkpoint_interval
         if self._checkpoints is None or loading is None:
             return
-        if not final and records[-1].step % interval != 0:
-            return
+        if not final:
+            if records[-1].step % interval != 0:
+                return
+            since = _time.perf_counter() - self._checkpoint_end
+            due = since * CHECKPOINT_BUDGET >= self._checkpoint_cost
+            if not self.comm.bcast(due if self.rank0 else None, root=0):
+                return
+        start = _time.perf_counter()
         data = checkpoint.gather_state(
             self.problem, self._checkpoints, loading, records, self.resumes
         )
         _on_rank0(self.comm, checkpoint.write_file, self.dir / CHECKPOINT, data)
+        self._checkpoint_end = _time.perf_counter()
+        self._checkpoint_cost = self._checkpoint_end - start
 
     def finish(self, outcome, wall_time: float) -> None:
         """Close the fields, then the curves, the checkpoint (or its removal), the stages

@@ -12,8 +12,9 @@ crawled for > 20 min past strain 0.2). ``MAX_FINAL_STRAIN`` only bounds the sear
 Table 1 loading impinges below it (1:0.5:0.5, the latest, at 0.27-0.28), so every run covers
 its whole fitted range. A study
 folder holds one run folder per (material, loading); a run whose ``run.json`` says
-``completed`` for the same scene is not run again, so a crashed or interrupted study is
-resumed by running the same command.
+``completed`` for the same scene is not run again, and one that was killed or interrupted
+continues from its checkpoint, so a crashed or interrupted study is resumed by running the
+same command.
 
 Presets trade accuracy for time (see benchmarks/results/):
 
