@@ -4,18 +4,18 @@ A run is killed (SIGKILL) in the middle of a Newton solve, resumed with ``--resu
 its curves compared with those of an uninterrupted run of the same scene: equal to 1e-10
 (relative to each column's largest value) at the same process count, and to 1e-8 when the
 resume runs on 2 processes instead of 1 (a different partition changes the sums by
-round-off only; measured ~1e-13). The scene has two load sub-steps per reported step and
-the kill lands inside the second, so the resume starts from a checkpoint that is older than
-the curves (which were ahead of it). SIGTERM and SIGINT stop the run in a Newton solve, on
+round-off only; measured ~1e-13). The scene has two load sub-steps per reported step and a
+checkpoint every second one; the kill lands inside the second sub-step of reported step 4,
+so the resume starts from a checkpoint older than the curves (which were ahead of it). SIGTERM and SIGINT stop the run in a Newton solve, on
 every rank, with exit status 143 / 130, run.json 'interrupted' and no traceback; the
 resumed run again ends on the uninterrupted curve, this time from a checkpoint taken in
 the middle of a reported interval.
 
 Where a run stops is made deterministic by a wrapper of the command line that slows the
 residual assembly down (or stalls it) in the sub-step that ends at a given strain, and
-touches a marker file then: the signal is sent when the marker exists. The subprocess timeouts only catch a
-hang; nothing is timed. The checkpoint's keying is checked on its own against values known
-from the coordinates (written on 2 processes, read on 1).
+touches a marker file then: the signal is sent when the marker exists. The subprocess
+timeouts only catch a hang; nothing is timed. The checkpoint's keying is checked on its
+own against values known from the coordinates (written on 2 processes, read on 1).
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ degree = 2
 max_strain_increment = 0.005
 [output]
 field_interval = 2
-checkpoint_interval = 1
+checkpoint_interval = 2
 """
 #: The sub-step to 0.04 (from 0.035: the second of reported step 4) is the slow one.
 SLOW_AT = 0.04
@@ -198,7 +198,7 @@ def test_the_killed_run_left_consistent_files(workspace):
     assert rows_csv <= rows_h5  # curves.csv is never ahead of curves.h5
     with h5py.File(killed / "checkpoint.h5") as f:
         checkpoint_step = json.loads(f["records"][()].tobytes())[-1]["step"]
-    assert checkpoint_step <= 3
+    assert checkpoint_step in (0, 2)  # every 2nd step (0 if the cost budget skipped 2)
 
 
 def test_resume_after_sigkill_ends_on_the_uninterrupted_curve(workspace):

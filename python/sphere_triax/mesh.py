@@ -93,8 +93,9 @@ def _keep_signal_handlers():
     try:
         yield
     finally:
-        with contextlib.suppress(ValueError, TypeError):  # not the main thread / not Python's
-            for s, h in handlers.items():
+        for s, h in handlers.items():
+            # ValueError: not the main thread; TypeError: a handler not set from Python
+            with contextlib.suppress(ValueError, TypeError):
                 signal.signal(s, h)
 
 

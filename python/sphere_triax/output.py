@@ -320,8 +320,9 @@ class RunWriter:
         self._checkpoint_cost = self._checkpoint_end - start
 
     def finish(self, outcome, wall_time: float) -> None:
-        """Close the fields, then the curves, the checkpoint (or its removal), the stages
-        and run.json, in that order: whatever a kill interrupts, the files agree."""
+        """Close the fields, then write the curves, the checkpoint, the stages and run.json
+        (a completed run then deletes its checkpoint), in that order: whatever a kill
+        interrupts, the files agree and the run can be resumed or is complete."""
         if self._fields is not None:
             self._fields.close()
         self.comm.barrier()
@@ -330,11 +331,11 @@ class RunWriter:
         else:
             status = "interrupted" if outcome.interrupted else "stopped"
         self.write_curves(outcome.records, status, wall_time)
-        if outcome.completed:
-            _on_rank0(self.comm, (self.dir / CHECKPOINT).unlink, True)
-        else:
+        if not outcome.completed:
             self.write_checkpoint(outcome.state, outcome.records, final=True)
         _on_rank0(self.comm, self._finish, outcome, status, wall_time)
+        if outcome.completed:  # only now: killed before run.json, the run can be resumed
+            _on_rank0(self.comm, (self.dir / CHECKPOINT).unlink, True)
 
     def _finish(self, outcome, status: str, wall_time: float) -> None:
         publish_fields(self.dir)
