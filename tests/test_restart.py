@@ -6,10 +6,10 @@ its curves compared with those of an uninterrupted run of the same scene: equal 
 resume runs on 2 processes instead of 1 (a different partition changes the sums by
 round-off only; measured ~1e-13). The scene has two load sub-steps per reported step and a
 checkpoint every second one; the kill lands inside the second sub-step of reported step 4,
-so the resume starts from a checkpoint older than the curves (which were ahead of it). SIGTERM and SIGINT stop the run in a Newton solve, on
-every rank, with exit status 143 / 130, run.json 'interrupted' and no traceback; the
-resumed run again ends on the uninterrupted curve, this time from a checkpoint taken in
-the middle of a reported interval.
+so the resume starts from a checkpoint older than the curves (which were ahead of it).
+SIGTERM and SIGINT stop the run in a Newton solve, on every rank, with exit status 143 /
+130, run.json 'interrupted' and no traceback; the resumed run again ends on the
+uninterrupted curve, this time from a checkpoint taken in the middle of a reported interval.
 
 Where a run stops is made deterministic by a wrapper of the command line that slows the
 residual assembly down (or stalls it) in the sub-step that ends at a given strain, and
@@ -111,7 +111,7 @@ def _cli(*args, ranks=1, cwd=None):
 
 
 def _start_slow(
-    root: Path, out: Path, pause: float, scene: str = "s.toml", at: float = SLOW_AT
+    root: Path, out: Path, pause: float, scene: str = "s.toml", at: float = SLOW_AT, ranks=1
 ) -> tuple[subprocess.Popen, Path]:
     marker = root / f"{out.name}.slow"
     env = {
@@ -120,8 +120,10 @@ def _start_slow(
         "SLOW_PAUSE": str(pause),
         "SLOW_MARKER": str(marker),
     }
+    launcher = [*mpirun(), "-n", str(ranks)] if ranks > 1 else []
     proc = subprocess.Popen(
-        [sys.executable, str(root / "wrapper.py"), "run", str(root / scene), "--out", str(out)],
+        [*launcher, sys.executable, str(root / "wrapper.py")]
+        + ["run", str(root / scene), "--out", str(out)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -292,6 +294,25 @@ def test_a_signal_stops_newton_writes_the_state_and_the_resume_continues(workspa
     assert run.returncode == 0, run.stderr
     difference = _largest_difference(_curves(out), _curves(workspace / "reference"))
     assert difference <= 1e-10, difference
+
+
+def test_sigterm_to_mpirun_stops_newton_on_both_ranks(workspace):
+    """mpirun forwards SIGTERM to its processes; each stops its Newton solve at the same
+    iteration (the allreduce in the SNES monitor) and the job ends with 143."""
+    out = workspace / "signal_2_ranks"
+    proc, marker = _start_slow(workspace, out, pause=0.2, ranks=2)
+    _wait_for(marker, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 143, err
+    assert err.count("wrapper: Newton stopped by signal 15") == 2, err
+    assert "Traceback" not in err
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["status"] == "interrupted" and summary["mpi_size"] == 2
+    run = _cli("run", workspace / "s.toml", "--out", out, "--resume", "-q")
+    assert run.returncode == 0, run.stderr
+    difference = _largest_difference(_curves(out), _curves(workspace / "reference"))
+    assert difference <= 1e-8, difference
 
 
 def test_a_richardson_run_resumes_its_fine_run_and_reruns_the_coarse_one(workspace):
