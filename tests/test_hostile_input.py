@@ -98,6 +98,11 @@ CASES = [
     ("steps-1e12", *_scene("[loading]\nsteps = 1000000000000"), ("loading.steps", "100000")),
     ("steps-0", *_scene("[loading]\nsteps = 0"), ("loading.steps", "[1, 100000]")),
     ("field-interval", *_scene("[output]\nfield_interval = -1"), ("output.field_interval", ">= 0")),
+    (
+        "checkpoint-interval",
+        *_scene("[output]\ncheckpoint_interval = -2"),
+        ("output.checkpoint_interval", ">= 0"),
+    ),
     ("quadrature", *_scene("[mesh]\nquadrature_degree = 20"), ("mesh.quadrature_degree", "12")),
     ("line-search", *_scene("[solver]\nline_search = 'none'"), ("solver.line_search", "bt")),
     (

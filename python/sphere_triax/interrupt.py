@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM as a request to stop at the next converged state (pure Python + MPI).
+"""SIGINT and SIGTERM as a request to stop at the next converged state (no DOLFINx).
 
 A batch scheduler (SLURM) sends SIGTERM and, about 30 s later, SIGKILL; Ctrl-C sends SIGINT.
 The handler only records the signal: the load stepping and the SNES monitor ask
@@ -16,6 +16,8 @@ import contextlib
 import os
 import signal
 import sys
+
+from mpi4py import MPI
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -38,13 +40,7 @@ def requested() -> int:
 def collective(comm) -> int:
     """The signal any rank of ``comm`` received (0 = none): the same on every rank, so a
     decision taken on it is collective. Call it on every rank at the same point."""
-    return comm.allreduce(_received, op=_max_op())
-
-
-def _max_op():
-    from mpi4py import MPI  # noqa: PLC0415 (keep this module importable without MPI)
-
-    return MPI.MAX
+    return comm.allreduce(_received, op=MPI.MAX)
 
 
 def exit_status(signum: int) -> int:
