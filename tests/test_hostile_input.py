@@ -22,6 +22,10 @@ from synthetic_runs import write_run
 from test_scene import BAD_SCENES
 
 OK = "[loading]\nfinal_strain = 0.02\nsteps = 1\n[mesh]\nsize = 0.25\npole_size = 0.25\n"
+#: The scene of the synthetic runs (synthetic_runs.write_run), to resume them with.
+STOPPED_SCENE = (
+    "[material]\nyield_stress = 100.0\npoisson = 0.3\n[loading]\nrates = [1.0, 1.0, 1.0]\n"
+)
 
 
 def _workspace(root):
@@ -32,7 +36,10 @@ def _workspace(root):
     (done / "fields" / "my_notes.txt").write_text("the user's own file\n")
     write_run(root / "done2", rates=(1.0, 1.0, 0.5))
     shutil.copytree(done, root / "done_copy")
-    write_run(root / "stopped", status="stopped", strains=[0.0, 0.01, 0.02])
+    stopped = write_run(root / "stopped", status="stopped", strains=[0.0, 0.01, 0.02])
+    bad_checkpoint = root / "bad_checkpoint"
+    shutil.copytree(stopped, bad_checkpoint)
+    (bad_checkpoint / "checkpoint.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\x00junk" * 20)
     write_run(root / "killed", status=None, fmt="h5")
     elastic = root / "elastic"
     shutil.copytree(done, elastic)
@@ -91,6 +98,11 @@ CASES = [
     ("steps-1e12", *_scene("[loading]\nsteps = 1000000000000"), ("loading.steps", "100000")),
     ("steps-0", *_scene("[loading]\nsteps = 0"), ("loading.steps", "[1, 100000]")),
     ("field-interval", *_scene("[output]\nfield_interval = -1"), ("output.field_interval", ">= 0")),
+    (
+        "checkpoint-interval",
+        *_scene("[output]\ncheckpoint_interval = -2"),
+        ("output.checkpoint_interval", ">= 0"),
+    ),
     ("quadrature", *_scene("[mesh]\nquadrature_degree = 20"), ("mesh.quadrature_degree", "12")),
     ("line-search", *_scene("[solver]\nline_search = 'none'"), ("solver.line_search", "bt")),
     (
@@ -153,10 +165,22 @@ CASES = [
         ("--out done", "already holds results", "--overwrite"),
     ),
     (
-        "resume",
+        "resume-other-scene",
         {},
         ["run", "ok.toml", "--out", "done", "--resume"],
-        ("resume is not implemented yet",),
+        ("--out done: --resume", "differs", "material.yield_stress = None here, 100.0 there"),
+    ),
+    (
+        "resume-no-checkpoint",
+        {"same.toml": STOPPED_SCENE},
+        ["run", "same.toml", "--out", "stopped", "--resume"],
+        ("--out stopped: --resume", "no checkpoint.h5", "--overwrite"),
+    ),
+    (
+        "resume-corrupt-checkpoint",
+        {"same.toml": STOPPED_SCENE},
+        ["run", "same.toml", "--out", "bad_checkpoint", "--resume"],
+        ("bad_checkpoint/checkpoint.h5", "unreadable checkpoint", "--overwrite"),
     ),
     (
         "scene-in-out",
