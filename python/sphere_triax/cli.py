@@ -4,6 +4,7 @@
     sphere-triax check SCENE.toml               validate a scene, print it resolved + estimate
     sphere-triax fit RUN_DIR... --out DIR       hardness fits, Table 1, Fig. 3, DEM parameters
     sphere-triax study PRESET --out DIR         the Table 1 matrix (resumable), then fit
+    sphere-triax batch BATCH.toml --out DIR     a matrix of scenes: MPI groups or SLURM array
 
 Errors end every process with one line on stderr, never a traceback:
 
@@ -100,6 +101,13 @@ def _parser() -> argparse.ArgumentParser:
     study.add_argument("preset", choices=("ci", "medium", "paper"))
     study.add_argument("--out", type=Path, required=True)
     study.add_argument("--quiet", "-q", action="store_true")
+    batch = sub.add_parser("batch", help="a matrix of scenes, one job each (MPI or SLURM)")
+    batch.add_argument("batch_file", type=Path, metavar="BATCH.toml")
+    batch.add_argument("--out", type=Path, required=True, help="one folder per job, manifest")
+    batch.add_argument("--retry-failed", action="store_true", help="run failed jobs again")
+    batch.add_argument("--job", type=int, metavar="INDEX", help="run job INDEX only (SLURM)")
+    batch.add_argument("--emit-slurm", type=Path, metavar="FILE", help="write a job array")
+    batch.add_argument("--force", action="store_true", help="run jobs beyond the size limits")
     return p
 
 
@@ -264,7 +272,39 @@ def _study(args, comm) -> int:
     return status or (EXIT_FAILURE if failed else 0)
 
 
-COMMANDS = {"run": _run, "check": _check, "fit": _fit_command, "study": _study}
+def _batch(args, comm) -> int:
+    from mpi4py import MPI
+
+    from sphere_triax import batch
+
+    if args.emit_slurm is not None and args.job is not None:
+        raise UsageError("batch: --emit-slurm writes every job's task: give it without --job")
+
+    def prepare():
+        try:
+            plan = batch.prepare(
+                args.batch_file,
+                args.out,
+                comm.size,
+                job=args.job,
+                retry_failed=args.retry_failed,
+                force=args.force,
+                thread_multiple=MPI.Query_thread() == MPI.THREAD_MULTIPLE,
+                check_processes=args.emit_slurm is None,
+            )
+            if args.emit_slurm is None:
+                return plan
+            path = batch.emit_slurm(plan, args.emit_slurm, args.retry_failed)
+        except batch.BatchError as e:
+            raise UsageError(str(e)) from None
+        print(f"batch: {len(plan.batch.jobs)} jobs; submit them with: sbatch {path}")
+        return None
+
+    plan = _decide_on_rank0(comm, prepare)
+    return 0 if plan is None else batch.run(plan, comm)
+
+
+COMMANDS = {"run": _run, "check": _check, "fit": _fit_command, "study": _study, "batch": _batch}
 
 
 # --------------------------------------------------------------------------- entry point

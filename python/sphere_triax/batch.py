@@ -1,0 +1,852 @@
+"""Batches of runs on MPI and SLURM: a matrix of scene overrides (or a list of scenes), one
+job per combination, one result folder per job, and ``DIR/manifest.json`` saying what each
+job did. The scheduling is MPI's and SLURM's, not ours:
+
+- under ``mpirun -n N`` the world communicator is split into N / ranks_per_job groups, and
+  each group runs jobs on its sub-communicator, taking the next one from world rank 0 when
+  it is free (a queue in a thread of rank 0, which also writes the manifest: one writer);
+- ``--emit-slurm FILE`` writes a job array, one task per job (``--job INDEX``); concurrent
+  tasks update the manifest under a file lock (``DIR/manifest.lock``, fcntl.flock).
+
+A job that fails (Newton gives up, a Python exception on the ranks of its group) is marked
+``failed`` with the reason and the batch goes on; an error that only some ranks of a group
+saw ends every process (MPI_Abort), since the others may wait in a collective call for ever.
+A rerun skips the done jobs (run.json ``completed`` for the same resolved scene), runs the
+interrupted and pending ones again from the start (the tool's files in their folders are
+replaced; run resume is not used yet) and, with ``--retry-failed``, the failed ones.
+``DIR/batch.lock`` (POSIX record locks) keeps two batches, or a batch and SLURM tasks, from
+running the same jobs at once, so a job found ``running`` in the manifest is known to have
+been killed. Pure Python and MPI here; DOLFINx only inside the jobs.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import fcntl
+import gc
+import hashlib
+import itertools
+import json
+import os
+import re
+import shlex
+import signal
+import sys
+import threading
+import time
+import tomllib
+from collections import deque
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from sphere_triax.files import atomic_write_text, umask_mode
+from sphere_triax.run_folder import RunFolderError, check_writable, existing_results
+from sphere_triax.scene import (
+    _SECTIONS,
+    Scene,
+    SceneError,
+    check_petsc_option_name,
+    load_scene,
+    scene_from_dict,
+)
+
+BATCH_KEYS = ("base", "scenes", "ranks_per_job", "matrix")
+MANIFEST = "manifest.json"
+MANIFEST_LOCK = "manifest.lock"  # flock: one read-modify-write of the manifest at a time
+RUN_LOCK = "batch.lock"  # lockf: byte 0 the whole batch, byte i + 1 job i
+RESERVED = (MANIFEST, MANIFEST_LOCK, RUN_LOCK)
+STATUSES = ("pending", "running", "done", "failed", "interrupted")
+MAX_JOBS = 10_000
+MAX_BATCH_BYTES = 1_000_000
+MAX_NAME = 150  # characters of a job folder name (file systems allow 255 bytes)
+#: How long the ranks of a group wait for each other after one of them raised: a rank
+#: still in a collective call of the job by then never comes, and every process is ended.
+AGREE_TIMEOUT_S = 30.0
+#: FFCx waits this long for a form that another process is compiling (its default, 10 s,
+#: is shorter than the compilation of the plastic P2 Jacobian on a loaded machine, and two
+#: groups starting the same scene compile the same forms at the same time).
+JIT_WAIT_S = 600
+TAG_REQUEST, TAG_REPLY = 71, 72
+
+
+class BatchError(ValueError):
+    """A user error in a batch (file, matrix, folder): one line naming it."""
+
+
+# ------------------------------------------------------------------------------ the batch
+@dataclass(frozen=True)
+class Job:
+    index: int
+    name: str  # also its folder under --out
+    scene_file: Path
+    overrides: dict[str, Any]  # dotted scene key -> value, as given in the matrix
+    scene: Scene
+
+
+@dataclass(frozen=True)
+class Batch:
+    path: Path
+    ranks_per_job: int
+    jobs: tuple[Job, ...]
+
+
+def _read_toml(path: Path, what: str) -> dict:
+    if path.is_dir():
+        raise BatchError(f"{path}: is a folder, not a {what}")
+    if not path.is_file():
+        raise BatchError(f"{path}: {what} not found")
+    try:
+        if path.stat().st_size > MAX_BATCH_BYTES:
+            raise BatchError(f"{path}: too large for a {what} (a TOML text)")
+        raw = path.read_bytes()
+    except OSError as e:
+        raise BatchError(f"{path}: cannot read the {what} ({e.strerror})") from None
+    if b"\0" in raw:
+        raise BatchError(f"{path}: a binary file (NUL bytes), not a TOML {what}")
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise BatchError(f"{path}: not UTF-8 text (offset {e.start}); a {what} is TOML") from None
+    except tomllib.TOMLDecodeError as e:
+        raise BatchError(f"{path}: not valid TOML ({e})") from None
+    except (RecursionError, ValueError) as e:
+        raise BatchError(f"{path}: not usable TOML ({str(e).split(';')[0]})") from None
+
+
+def _flatten(table: dict, prefix: str = ""):
+    """``[matrix.material]`` tables and quoted ``"material.yield_stress"`` keys alike."""
+    for key, value in table.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def _field_type(where: str, key: str) -> str:
+    """The declared type of the scene key ``key`` (``solver.petsc_options.NAME`` too)."""
+    parts = key.split(".")
+    if parts[0] not in _SECTIONS:
+        raise BatchError(
+            f"{where}: {parts[0]!r} is not a scene section (known: {', '.join(_SECTIONS)})"
+        )
+    if len(parts) < 2:
+        raise BatchError(f"{where}: give a dotted scene key such as {parts[0]}.KEY")
+    fields = {f.name: f for f in dataclasses.fields(_SECTIONS[parts[0]])}
+    if parts[1] not in fields:
+        raise BatchError(
+            f"{where}: {parts[1]!r} is not a key of [{parts[0]}] (known: {', '.join(fields)})"
+        )
+    annotation = str(fields[parts[1]].type)
+    if parts[1] == "petsc_options" and len(parts) == 3:
+        try:
+            check_petsc_option_name(parts[2], where)
+        except SceneError as e:
+            raise BatchError(str(e)) from None
+        return "str"
+    if len(parts) != 2:
+        raise BatchError(f"{where}: not a scene key ({parts[0]}.{parts[1]} has no sub-keys)")
+    return annotation
+
+
+def _value_text(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        short = f"{v:g}"
+        return short if float(short) == v else repr(v)
+    if isinstance(v, list):
+        return "-".join(_value_text(x) for x in v)
+    if isinstance(v, dict):
+        return "+".join(f"{k}-{_value_text(x)}" for k, x in v.items())
+    return str(v)
+
+
+def job_name(stem: str | None, overrides: dict[str, Any]) -> str:
+    """A folder name that says what the job varies, e.g.
+    ``material.yield_stress=200_loading.rates=1-1-0.5``; only ``[A-Za-z0-9._=+-]`` kept, and
+    a long one cut and completed with a hash of the whole, so that names stay unique."""
+    parts = ([stem] if stem else []) + [f"{k}={_value_text(v)}" for k, v in overrides.items()]
+    text = "_".join(parts)
+    name = re.sub(r"[^A-Za-z0-9._=+-]+", "_", text)
+    name = re.sub(r"^[.-]", "_", name)
+    if len(name) > MAX_NAME:
+        digest = hashlib.sha1(text.encode()).hexdigest()[:10]
+        name = f"{name[: MAX_NAME - 11]}_{digest}"
+    return name
+
+
+def _scene_files(path: Path, data: dict) -> list[tuple[Path, str | None]]:
+    """(scene file, its name stem or None) for ``base`` or each of ``scenes``."""
+    if "base" in data and "scenes" in data:
+        raise BatchError(f"{path}: give base (one scene and a matrix) or scenes, not both")
+    if "base" in data:
+        base = data["base"]
+        if not isinstance(base, str) or not base:
+            raise BatchError(f"{path}: base: must be the path of a scene file (a string)")
+        return [(path.parent / base, None)]
+    if "scenes" not in data:
+        raise BatchError(f'{path}: no scenes: give base = "scene.toml" or scenes = [...]')
+    scenes = data["scenes"]
+    if not isinstance(scenes, list) or not scenes:
+        raise BatchError(f"{path}: scenes: must be a non-empty list of scene files")
+    if not all(isinstance(s, str) and s for s in scenes):
+        raise BatchError(f"{path}: scenes: every entry must be a scene file path (a string)")
+    return [(path.parent / s, Path(s).stem) for s in scenes]
+
+
+def _matrix(path: Path, data: dict) -> dict[str, list]:
+    if "matrix" not in data:
+        if "base" in data:
+            raise BatchError(f"{path}: base needs a [matrix] of scene keys to vary")
+        return {}
+    if not isinstance(data["matrix"], dict):
+        raise BatchError(f"{path}: matrix: must be a table of scene keys to lists of values")
+    matrix = dict(_flatten(data["matrix"]))
+    if not matrix:
+        raise BatchError(f"{path}: [matrix] is empty: give scene keys to vary")
+    for key, values in matrix.items():
+        where = f'{path}: matrix "{key}"'
+        annotation = _field_type(where, key)
+        if not isinstance(values, list) or not values:
+            raise BatchError(f"{where}: must be a non-empty list of values (one job each)")
+        if annotation.startswith("tuple") and not all(isinstance(v, list) for v in values):
+            raise BatchError(
+                f"{where}: each value is one job's {key}, a list itself: write a list of "
+                "lists, e.g. [[1.0, 1.0, 1.0], [1.0, 1.0, 0.5]]"
+            )
+        texts = [_value_text(v) for v in values]
+        twice = sorted({t for t in texts if texts.count(t) > 1})
+        if twice:
+            raise BatchError(f"{where}: lists the value {twice[0]} twice")
+    count = 1
+    for values in matrix.values():
+        count *= len(values)
+    if count > MAX_JOBS:
+        raise BatchError(f"{path}: the matrix makes {count} jobs, at most {MAX_JOBS}")
+    return matrix
+
+
+def _set(data: dict, key: str, value: Any) -> None:
+    *tables, last = key.split(".")
+    node = data
+    for t in tables:
+        node = node.setdefault(t, {})
+    node[last] = copy.deepcopy(value)
+
+
+def load_batch(path: str | Path) -> Batch:
+    """Read and check a batch file and every job's scene; every failure is a BatchError."""
+    path = Path(path)
+    data = _read_toml(path, "batch file")
+    unknown = [k for k in data if k not in BATCH_KEYS]
+    if unknown:
+        raise BatchError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(BATCH_KEYS)})")
+    ranks = data.get("ranks_per_job", 1)
+    if isinstance(ranks, bool) or not isinstance(ranks, int) or not 1 <= ranks <= 100_000:
+        raise BatchError(f"{path}: ranks_per_job: must be an integer >= 1, got {ranks!r}")
+    files = _scene_files(path, data)
+    matrix = _matrix(path, data)
+    jobs: list[Job] = []
+    seen: dict[str, str] = {}
+    for scene_file, stem in files:
+        try:
+            load_scene(scene_file)  # its own one-line errors (missing, binary, bad key ...)
+        except SceneError as e:
+            text = str(e) if str(e).startswith(str(scene_file)) else f"{scene_file}: {e}"
+            raise BatchError(f"{path}: {text}") from None
+        raw = tomllib.loads(scene_file.read_text(encoding="utf-8"))
+        for values in itertools.product(*matrix.values()):
+            overrides = dict(zip(matrix, values, strict=True))
+            name = job_name(stem, overrides)
+            where = f"{scene_file} with {overrides}" if overrides else str(scene_file)
+            if name in seen or name in RESERVED:
+                other = seen.get(name, "a file of the batch's")
+                raise BatchError(
+                    f"{path}: jobs {other} and {where} would share the folder {name}: "
+                    "give the scene files different names"
+                )
+            seen[name] = where
+            data_job = copy.deepcopy(raw)
+            for key, value in overrides.items():
+                _set(data_job, key, value)
+            try:
+                scene = scene_from_dict(data_job)
+            except SceneError as e:
+                raise BatchError(f"{path}: job {name}: {e}") from None
+            jobs.append(Job(len(jobs), name, scene_file, overrides, scene))
+    return Batch(path, ranks, tuple(jobs))
+
+
+# ---------------------------------------------------------------------- folders and locks
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "es" if word.endswith("s") else "s")
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def folder_state(folder: Path, scene: Scene) -> str:
+    """``done`` (a completed run of ``scene``), ``other`` (a completed run of another scene),
+    ``unfinished`` (the tool's files of a run that did not complete) or ``empty``."""
+    if not existing_results(folder):
+        return "empty"
+    try:
+        status = json.loads((folder / "run.json").read_text(encoding="utf-8"))["status"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "unfinished"
+    if status != "completed":
+        return "unfinished"
+    try:
+        same = load_scene(folder / "scene.toml") == scene
+    except SceneError:
+        return "unfinished"
+    return "done" if same else "other"
+
+
+_held_locks: dict[str, int] = {}  # lock file -> fd, kept open while this process runs jobs
+
+
+def _take_run_lock(out: Path, job: int | None) -> None:
+    """The whole batch exclusively, or (one SLURM task) the batch shared and job ``job``
+    exclusively. POSIX record locks go with the process, so a killed batch holds none."""
+    path = out / RUN_LOCK
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, umask_mode())
+    try:
+        if job is None:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, 0)
+        else:
+            fcntl.lockf(fd, fcntl.LOCK_SH | fcntl.LOCK_NB, 1, 0)
+            try:
+                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, job + 1)
+            except OSError:
+                raise BatchError(f"--out {out}: job {job} is running already") from None
+    except OSError:
+        os.close(fd)
+        raise BatchError(
+            f"--out {out}: another batch (or a SLURM task of this one) is running into it"
+        ) from None
+    except BatchError:
+        os.close(fd)
+        raise
+    _held_locks[str(path)] = fd
+
+
+def release_run_lock(out: Path) -> None:
+    fd = _held_locks.pop(str(out / RUN_LOCK), None)
+    if fd is not None:
+        os.close(fd)  # closing the file drops this process's record locks on it
+
+
+@contextmanager
+def _manifest_locked(out: Path):
+    fd = os.open(out / MANIFEST_LOCK, os.O_RDWR | os.O_CREAT, umask_mode())
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def read_manifest(out: Path) -> dict[str, dict]:
+    """The manifest's entries by job name ({} when there is none)."""
+    path = out / MANIFEST
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        return {e["name"]: e for e in doc["jobs"]}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise BatchError(
+            f"{path}: unreadable manifest ({type(e).__name__}); remove it: the job folders "
+            "are checked again"
+        ) from None
+
+
+def _fresh_entry(job: Job) -> dict:
+    return {
+        "index": job.index,
+        "name": job.name,
+        "folder": job.name,
+        "scene_file": str(job.scene_file.resolve()),
+        "overrides": job.overrides,
+        "status": "pending",
+        "reason": None,
+        "attempts": 0,
+        "wall_time_s": None,
+        "git_sha": None,
+        "ranks": None,
+        "started": None,
+        "ended": None,
+        "history": [],
+    }
+
+
+def write_manifest(out: Path, batch: Batch, patch: dict[str, dict]) -> None:
+    """Read-modify-write under the manifest lock: the entries in ``patch`` replace theirs,
+    the others stay as they are (another SLURM task may own them)."""
+    with _manifest_locked(out):
+        entries = read_manifest(out) if (out / MANIFEST).exists() else {}
+        entries.update(patch)
+        jobs = []
+        for job in batch.jobs:
+            entry = entries.get(job.name) or _fresh_entry(job)
+            entry.update(index=job.index, folder=job.name, overrides=job.overrides)
+            entry["scene_file"] = str(job.scene_file.resolve())
+            jobs.append(entry)
+        doc = {
+            "batch_file": str(batch.path.resolve()),
+            "ranks_per_job": batch.ranks_per_job,
+            "updated": _now(),
+            "statuses": {s: sum(e["status"] == s for e in jobs) for s in STATUSES},
+            "jobs": jobs,
+        }
+        atomic_write_text(out / MANIFEST, json.dumps(doc, indent=2) + "\n")
+
+
+def _set_status(entry: dict, status: str, reason: str | None = None) -> None:
+    entry["status"] = status
+    entry["reason"] = reason
+    change = {"status": status, "at": _now()}
+    if reason:
+        change["reason"] = reason
+    entry["history"].append(change)
+
+
+# ------------------------------------------------------------------------------ the plan
+@dataclass(frozen=True)
+class Plan:
+    """What a batch invocation runs (the same on every rank): the jobs, which of them to
+    run, and the lines to print first."""
+
+    batch: Batch
+    out: Path
+    queue: tuple[int, ...]
+    ranks_per_job: int
+    notes: tuple[str, ...]
+    job: int | None  # --job INDEX (one SLURM task), else None
+
+
+def _reconcile(batch: Batch, out: Path, indices, retry_failed: bool):
+    """The manifest entries of ``indices`` brought in line with their folders, and which to
+    run. Called holding the run lock, so a ``running`` entry is a killed job's."""
+    old = read_manifest(out)
+    patch, queue, notes = {}, [], []
+    for i in indices:
+        job = batch.jobs[i]
+        entry = copy.deepcopy(old.get(job.name)) or _fresh_entry(job)
+        folder = out / job.name
+        if folder.exists() and not folder.is_dir():
+            raise BatchError(f"{folder}: exists and is not a folder (job {job.name})")
+        state = folder_state(folder, job.scene)
+        if state == "other":
+            raise BatchError(
+                f"{folder}: holds a completed run of another scene than job {job.name}'s; "
+                "move it away or choose another --out"
+            )
+        if state == "done":
+            if entry["status"] != "done":
+                _set_status(entry, "done", None)
+                if entry["wall_time_s"] is None:
+                    summary = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+                    entry["wall_time_s"] = summary.get("wall_time_s")
+                    entry["git_sha"] = summary.get("git_sha")
+            notes.append(f"{job.name}: done before, skipped")
+        elif entry["status"] == "failed" and not retry_failed:
+            notes.append(
+                f"{job.name}: failed before ({entry['reason']}); skipped (give --retry-failed)"
+            )
+        else:
+            if entry["status"] == "running":  # no process holds it: it was killed
+                _set_status(entry, "interrupted", "found running at the start of a rerun")
+            elif entry["status"] == "done":
+                _set_status(entry, "pending", "its folder holds no completed run")
+            queue.append(i)
+        patch[job.name] = entry
+    return patch, queue, notes
+
+
+def prepare(
+    batch_file: str | Path,
+    out: str | Path,
+    world_size: int,
+    *,
+    job: int | None = None,
+    retry_failed: bool = False,
+    force: bool = False,
+    thread_multiple: bool = True,
+    check_processes: bool = True,
+) -> Plan:
+    """Every check before any collective work (run on rank 0): the batch and each job's
+    scene, the process count, the size limits, --out; then the locks and the manifest."""
+    from sphere_triax.estimate import estimate, physical_memory_mb  # noqa: PLC0415
+
+    out = Path(out)
+    batch = load_batch(batch_file)
+    n = len(batch.jobs)
+    if job is not None and not 0 <= job < n:
+        raise BatchError(f"--job {job}: the batch has jobs 0 to {n - 1}")
+    ranks = world_size if job is not None else batch.ranks_per_job
+    if check_processes and world_size % ranks:
+        raise BatchError(
+            f"{batch.path}: ranks_per_job = {ranks} does not divide the {world_size} "
+            f"processes: start a multiple of {ranks} processes (mpirun -n {ranks}, ...)"
+        )
+    if check_processes and world_size > 1 and not thread_multiple:
+        raise BatchError(
+            "batch: the MPI library does not provide MPI_THREAD_MULTIPLE, which the job "
+            "queue on rank 0 needs: run one job per process count (--job) or another MPI"
+        )
+    indices = range(n) if job is None else [job]
+    memory = physical_memory_mb()
+    for i in indices:
+        reasons = estimate(batch.jobs[i].scene).beyond_limits(memory)
+        if reasons and not force:
+            raise BatchError(
+                f"{batch.path}: job {batch.jobs[i].name}: too big to run (estimated: "
+                f"{'; '.join(reasons)}); give --force to run it anyway"
+            )
+    try:
+        check_writable(out)
+    except RunFolderError as e:
+        raise BatchError(str(e)) from None
+    _take_run_lock(out, job)
+    try:
+        patch, queue, notes = _reconcile(batch, out, indices, retry_failed)
+        write_manifest(out, batch, patch)
+    except BaseException:
+        release_run_lock(out)
+        raise
+    groups = world_size // ranks
+    head = (
+        f"job {job} of {n} ({batch.jobs[job].name}) on {_count(world_size, 'process')}"
+        if job is not None
+        else f"{n} jobs, {groups} at a time (ranks_per_job = {ranks} of {world_size} "
+        f"processes); {len(queue)} to run"
+    )
+    return Plan(batch, out, tuple(queue), ranks, (head, *notes), job)
+
+
+# ------------------------------------------------------------------------------ SLURM
+def _command_prefix() -> list[str]:
+    exe = Path(sys.executable).with_name("sphere-triax")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "sphere_triax.cli"]
+
+
+def slurm_script(plan: Plan, retry_failed: bool) -> str:
+    """A job array of the batch: task i runs job i with srun on ranks_per_job processes."""
+    b, out = plan.batch, plan.out.resolve()
+    argv = [*_command_prefix(), "batch", str(b.path.resolve()), "--out", str(out)]
+    if retry_failed:
+        argv.append("--retry-failed")
+    command = " ".join(shlex.quote(a) for a in argv) + ' --job "$SLURM_ARRAY_TASK_ID"'
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", b.path.stem)
+    return "\n".join(
+        [
+            "#!/bin/bash",
+            f"# The sphere-triax batch {b.path.resolve()}: {len(b.jobs)} jobs, one array task",
+            "# each, on ranks_per_job processes. Submit with sbatch; a task whose job is done",
+            "# exits at once, so submitting again continues the batch. Task i = job i of",
+            f"# {out / MANIFEST}. Add your site's options (--time, --partition, ...).",
+            f"#SBATCH --job-name=sphere-triax-{stem}",
+            f"#SBATCH --array=0-{len(b.jobs) - 1}",
+            f"#SBATCH --ntasks={b.ranks_per_job}",
+            f"#SBATCH --output={out}/slurm-%A_%a.out",
+            "set -eu",
+            f"cd {shlex.quote(str(Path.cwd()))}",
+            f"srun {command}",
+            "",
+        ]
+    )
+
+
+def emit_slurm(plan: Plan, path: str | Path, retry_failed: bool) -> Path:
+    path = Path(path)
+    try:
+        atomic_write_text(path, slurm_script(plan, retry_failed))
+        os.chmod(path, umask_mode(0o777))
+    except OSError as e:
+        raise BatchError(f"--emit-slurm {path}: cannot write it ({e.strerror or e})") from None
+    finally:
+        release_run_lock(plan.out)
+    return path
+
+
+# ------------------------------------------------------------------------------ running
+def _one_line(text: Any) -> str:
+    return " ".join(str(text).split()) or "(no message)"
+
+
+def _end_everything(world, status: int) -> None:
+    """Stop every process now (from any thread): what cli.py does for a rank-local error."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if world.size > 1:
+        world.Abort(status)
+    os._exit(status)
+
+
+class Coordinator:
+    """World rank 0: the job queue, the manifest (its only writer in an mpirun batch) and
+    the progress lines. ``handle`` is called by rank 0's own group and by the server thread
+    for the other groups; the lock makes it one at a time."""
+
+    def __init__(self, plan: Plan, world):
+        from sphere_triax.output import git_sha  # noqa: PLC0415
+
+        self.plan = plan
+        self.world = world
+        self.queue = deque(plan.queue)
+        old = read_manifest(plan.out)  # as prepare() left it
+        self.entries = {j.name: old.get(j.name) or _fresh_entry(j) for j in plan.batch.jobs}
+        self.running: dict[int, int] = {}  # job index -> group
+        self.results: dict[int, dict] = {}
+        self.started = 0
+        self.sha = git_sha()
+        self.lock = threading.Lock()
+        self.stopped = False
+
+    def _write(self, names) -> None:
+        try:
+            write_manifest(self.plan.out, self.plan.batch, {n: self.entries[n] for n in names})
+        except (OSError, BatchError) as e:
+            print(f"sphere-triax: error: cannot write the manifest: {_one_line(e)}", flush=True)
+            _end_everything(self.world, 1)
+
+    def _line(self, text: str) -> None:
+        print(f"batch: {text}", flush=True)
+
+    def handle(self, group: int, result: dict | None) -> int | None:
+        """Record the group's finished job (if any) and give it the next one (None: stop)."""
+        with self.lock:
+            if result is not None:
+                self._finish(result)
+            if self.stopped or not self.queue:
+                return None
+            i = self.queue.popleft()
+            self._start(i, group)
+            return i
+
+    def _start(self, i: int, group: int) -> None:
+        job = self.plan.batch.jobs[i]
+        entry = self.entries[job.name]
+        _set_status(entry, "running")
+        entry.update(
+            attempts=entry["attempts"] + 1,
+            started=_now(),
+            ended=None,
+            wall_time_s=None,
+            git_sha=self.sha,
+            ranks=self.plan.ranks_per_job,
+        )
+        self.running[i] = group
+        self.started += 1
+        self._write([job.name])
+        first = group * self.plan.ranks_per_job
+        where = f"rank {first}" if self.plan.ranks_per_job == 1 else f"ranks {first}-"
+        where += "" if self.plan.ranks_per_job == 1 else str(first + self.plan.ranks_per_job - 1)
+        self._line(f"[{self.started}/{len(self.plan.queue)}] {job.name}: started ({where})")
+
+    def _finish(self, result: dict) -> None:
+        i = result["index"]
+        job = self.plan.batch.jobs[i]
+        entry = self.entries[job.name]
+        _set_status(entry, result["status"], result["reason"])
+        entry.update(ended=_now(), wall_time_s=round(result["wall_time_s"], 3))
+        self.running.pop(i, None)
+        self.results[i] = result
+        self._write([job.name])
+        text = f"{job.name}: {result['status']} in {result['wall_time_s']:.1f} s"
+        self._line(text + (f": {result['reason']}" if result["reason"] else ""))
+
+    def interrupt(self, signum: int) -> None:
+        """A signal: mark the running jobs interrupted and end every process. (SIGTERM has
+        no handler here: gmsh.initialize puts it back to the default, and a job killed by
+        it is found ``running`` by the next run, which marks it interrupted.)"""
+        name = signal.Signals(signum).name
+        if self.lock.acquire(timeout=10):
+            self.stopped = True
+            names = [self.plan.batch.jobs[i].name for i in self.running]
+            for n in names:
+                _set_status(self.entries[n], "interrupted", f"the batch got {name}")
+                self.entries[n]["ended"] = _now()
+            self._write(names)
+            self._line(
+                f"stopped by {name}: {len(names)} jobs interrupted; the same command continues"
+            )
+        _end_everything(self.world, 128 + signum)
+
+    def summary(self) -> tuple[str, int]:
+        entries = [self.entries[j.name] for j in self.plan.batch.jobs]
+        if self.plan.job is not None:
+            entries = [entries[self.plan.job]]
+        counts = {s: sum(e["status"] == s for e in entries) for s in STATUSES}
+        text = ", ".join(f"{c} {s}" for s, c in counts.items() if c)
+        failed = [e["name"] for e in entries if e["status"] == "failed"]
+        if failed:
+            text += f" (failed: {', '.join(failed)}; --retry-failed runs them again)"
+        status = 0 if counts["done"] == len(entries) else 1
+        return f"{_count(len(entries), 'job')}: {text}; manifest {self.plan.out / MANIFEST}", status
+
+
+def _agree(world, guard, error: str | None, name: str) -> str | None:
+    """The group's verdict on a job: the first error message any of its ranks got, or None.
+    A rank that raised waits AGREE_TIMEOUT_S for the others; one left in a collective call
+    of the job never comes, and then every process is ended (MPI_Abort)."""
+    import numpy as np  # noqa: PLC0415
+    from mpi4py import MPI  # noqa: PLC0415
+
+    if guard.size == 1:
+        return error
+    flag = np.array([0 if error is None else 1], dtype=np.intc)
+    total = np.zeros(1, dtype=np.intc)
+    request = guard.Iallreduce(flag, total, op=MPI.SUM)
+    deadline = time.monotonic() + AGREE_TIMEOUT_S
+    while not request.Test():
+        if error is not None and time.monotonic() > deadline:
+            print(
+                f"sphere-triax: error (rank {world.rank} of {world.size}): job {name}: {error}; "
+                f"the other processes of its group did not follow within {AGREE_TIMEOUT_S:g} s: "
+                "ending every process",
+                file=sys.stderr,
+                flush=True,
+            )
+            _end_everything(world, 1)
+        time.sleep(0.01)
+    if total[0] == 0:
+        return None
+    first = guard.allreduce(guard.rank if error is not None else guard.size, op=MPI.MIN)
+    return guard.bcast(error, root=first)
+
+
+def _run_job(job: Job, out: Path, world, sub, guard) -> dict:
+    """One job on the ranks of ``sub``; the same result on each of them."""
+    from sphere_triax.simulation import simulate  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    status, reason, error = "failed", None, None
+    try:
+        # Rerun from the start: the writer replaces the tool's files of the earlier attempt.
+        outcome = simulate(job.scene, out / job.name, sub)[0]  # the problem is freed here
+        status, reason = ("done", None) if outcome.completed else ("failed", outcome.message)
+    except Exception as e:  # the group agrees below; MPI-level failures end the world there
+        if os.environ.get("SPHERE_TRIAX_TRACEBACK"):
+            import traceback  # noqa: PLC0415
+
+            traceback.print_exc()
+        error = f"{type(e).__name__}: {_one_line(e)}"
+    error = _agree(world, guard, error, job.name)
+    if error is not None:
+        status, reason = "failed", error
+    gc.collect()  # PETSc objects of the job, destroyed at the same point on every rank
+    return {
+        "index": job.index,
+        "status": status,
+        "reason": reason,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def _serve(ctrl, coordinator: Coordinator, remote_groups: int, main_done) -> None:
+    """Rank 0's server thread: answers the other groups' leaders until each has been told
+    to stop and rank 0's own group is done. Polls with sleeps: a blocking receive would
+    keep a core busy in MPICH."""
+    from mpi4py import MPI  # noqa: PLC0415
+
+    open_groups = remote_groups
+    status = MPI.Status()
+    try:
+        while open_groups or not main_done.is_set():
+            if open_groups and ctrl.Iprobe(MPI.ANY_SOURCE, TAG_REQUEST, status):
+                source = status.Get_source()
+                group, result = ctrl.recv(source=source, tag=TAG_REQUEST)
+                reply = coordinator.handle(group, result)
+                ctrl.send(reply, dest=source, tag=TAG_REPLY)
+                open_groups -= reply is None
+            else:
+                time.sleep(0.02)
+    except BaseException as e:  # noqa: BLE001 (a thread's exception would vanish)
+        print(f"sphere-triax: error in the batch queue: {type(e).__name__}: {_one_line(e)}")
+        _end_everything(coordinator.world, 1)
+
+
+def _patient_jit() -> None:
+    """Let FFCx wait JIT_WAIT_S for a form another group is compiling (see JIT_WAIT_S).
+    A user's dolfinx_jit_options.json still takes priority."""
+    import dolfinx.jit  # noqa: PLC0415
+
+    options = getattr(dolfinx.jit, "DOLFINX_DEFAULT_JIT_OPTIONS", {})
+    if "timeout" in options and options["timeout"][0] < JIT_WAIT_S:
+        options["timeout"] = (JIT_WAIT_S, options["timeout"][1])
+
+
+def run(plan: Plan, world) -> int:
+    """Run the plan's queue on every rank of ``world``; returns the exit status (0: every
+    job of the batch, or of --job, is done)."""
+    import logging  # noqa: PLC0415
+
+    from sphere_triax import compat  # noqa: F401, PLC0415 (dolfinx_solver before petsc4py)
+
+    _patient_jit()
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    ranks = plan.ranks_per_job
+    groups = world.size // ranks
+    color = world.rank // ranks
+    sub = world.Split(color, world.rank)
+    guard = sub.Dup()  # the group's verdict on a job, apart from the job's own messages
+    ctrl = world.Dup()  # the queue's messages
+    coordinator = Coordinator(plan, world) if world.rank == 0 else None
+    if coordinator is not None:
+        for line in plan.notes:
+            coordinator._line(line)
+    try:
+        main_done = threading.Event()
+        server = None
+        if world.rank == 0:
+            server = threading.Thread(
+                target=_serve, args=(ctrl, coordinator, groups - 1, main_done), daemon=True
+            )
+            server.start()
+        result = None
+        while True:
+            index = None
+            if sub.rank == 0:
+                if world.rank == 0:
+                    index = coordinator.handle(color, result)
+                else:
+                    ctrl.send((color, result), dest=0, tag=TAG_REQUEST)
+                    index = ctrl.recv(source=0, tag=TAG_REPLY)
+            index = sub.bcast(index, root=0)
+            if index is None:
+                break
+            result = _run_job(plan.batch.jobs[index], plan.out, world, sub, guard)
+        main_done.set()
+        if server is not None:
+            server.join()
+        _wait_for_everyone(world)
+        status = 0
+        if coordinator is not None:
+            text, status = coordinator.summary()
+            coordinator._line(text)
+        return world.bcast(status, root=0)
+    except KeyboardInterrupt:  # Ctrl-C reaches every rank of an mpirun
+        if coordinator is not None:
+            coordinator.interrupt(signal.SIGINT)  # marks the running jobs, ends every rank
+        time.sleep(1.0)  # rank 0 first, if it got the signal too
+        _end_everything(world, 130)
+    finally:
+        if world.rank == 0:
+            release_run_lock(plan.out)
+        for c in (ctrl, guard, sub):
+            c.Free()
+
+
+def _wait_for_everyone(world) -> None:
+    """A barrier that sleeps: a group done early does not keep its cores busy."""
+    request = world.Ibarrier()
+    while not request.Test():
+        time.sleep(0.05)
