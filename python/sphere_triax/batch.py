@@ -82,14 +82,14 @@ class BatchError(ValueError):
 class Job:
     index: int
     name: str  # also its folder under --out
-    scene_file: Path
+    scene_file: Path  # absolute
     overrides: dict[str, Any]  # dotted scene key -> value, as given in the matrix
     scene: Scene
 
 
 @dataclass(frozen=True)
 class Batch:
-    path: Path
+    path: Path  # absolute
     ranks_per_job: int
     jobs: tuple[Job, ...]
 
@@ -277,8 +277,8 @@ def load_batch(path: str | Path) -> Batch:
                 scene = scene_from_dict(data_job)
             except SceneError as e:
                 raise BatchError(f"{path}: job {name}: {e}") from None
-            jobs.append(Job(len(jobs), name, scene_file, overrides, scene))
-    return Batch(path, ranks, tuple(jobs))
+            jobs.append(Job(len(jobs), name, scene_file.resolve(), overrides, scene))
+    return Batch(path.resolve(), ranks, tuple(jobs))
 
 
 # ---------------------------------------------------------------------- folders and locks
@@ -372,7 +372,7 @@ def _fresh_entry(job: Job) -> dict:
         "index": job.index,
         "name": job.name,
         "folder": job.name,
-        "scene_file": str(job.scene_file.resolve()),
+        "scene_file": str(job.scene_file),
         "overrides": job.overrides,
         "status": "pending",
         "reason": None,
@@ -396,10 +396,10 @@ def write_manifest(out: Path, batch: Batch, patch: dict[str, dict]) -> None:
         for job in batch.jobs:
             entry = entries.get(job.name) or _fresh_entry(job)
             entry.update(index=job.index, folder=job.name, overrides=job.overrides)
-            entry["scene_file"] = str(job.scene_file.resolve())
+            entry["scene_file"] = str(job.scene_file)
             jobs.append(entry)
         doc = {
-            "batch_file": str(batch.path.resolve()),
+            "batch_file": str(batch.path),
             "ranks_per_job": batch.ranks_per_job,
             "updated": _now(),
             "statuses": {s: sum(e["status"] == s for e in jobs) for s in STATUSES},
@@ -528,7 +528,9 @@ def prepare(
         else f"{n} jobs, {groups} at a time (ranks_per_job = {ranks} of {world_size} "
         f"processes); {len(queue)} to run"
     )
-    return Plan(batch, out, tuple(queue), ranks, (head, *notes), job)
+    # Absolute: FFCx's compiler changes the working directory of the process while it runs,
+    # and rank 0's queue thread writes the manifest meanwhile.
+    return Plan(batch, out.resolve(), tuple(queue), ranks, (head, *notes), job)
 
 
 # ------------------------------------------------------------------------------ SLURM
@@ -540,7 +542,7 @@ def _command_prefix() -> list[str]:
 def slurm_script(plan: Plan, retry_failed: bool) -> str:
     """A job array of the batch: task i runs job i with srun on ranks_per_job processes."""
     b, out = plan.batch, plan.out.resolve()
-    argv = [*_command_prefix(), "batch", str(b.path.resolve()), "--out", str(out)]
+    argv = [*_command_prefix(), "batch", str(b.path), "--out", str(out)]
     if retry_failed:
         argv.append("--retry-failed")
     command = " ".join(shlex.quote(a) for a in argv) + ' --job "$SLURM_ARRAY_TASK_ID"'
@@ -548,7 +550,7 @@ def slurm_script(plan: Plan, retry_failed: bool) -> str:
     return "\n".join(
         [
             "#!/bin/bash",
-            f"# The sphere-triax batch {b.path.resolve()}: {len(b.jobs)} jobs, one array task",
+            f"# The sphere-triax batch {b.path}: {len(b.jobs)} jobs, one array task",
             "# each, on ranks_per_job processes. Submit with sbatch; a task whose job is done",
             "# exits at once, so submitting again continues the batch. Task i = job i of",
             f"# {out / MANIFEST}. Add your site's options (--time, --partition, ...).",
@@ -609,16 +611,22 @@ class Coordinator:
         self.sha = git_sha()
         self.lock = threading.Lock()
         self.stopped = False
+        # The streams of now: FFCx swaps sys.stdout (for the whole process) while it
+        # compiles in the main thread, and the queue thread prints meanwhile.
+        self.stdout, self.stderr = sys.stdout, sys.stderr
 
     def _write(self, names) -> None:
         try:
             write_manifest(self.plan.out, self.plan.batch, {n: self.entries[n] for n in names})
         except (OSError, BatchError) as e:
-            print(f"sphere-triax: error: cannot write the manifest: {_one_line(e)}", flush=True)
+            self.error(f"cannot write the manifest: {_one_line(e)}")
             _end_everything(self.world, 1)
 
     def _line(self, text: str) -> None:
-        print(f"batch: {text}", flush=True)
+        print(f"batch: {text}", file=self.stdout, flush=True)
+
+    def error(self, text: str) -> None:
+        print(f"sphere-triax: error: {text}", file=self.stderr, flush=True)
 
     def handle(self, group: int, result: dict | None) -> int | None:
         """Record the group's finished job (if any) and give it the next one (None: stop)."""
@@ -770,7 +778,11 @@ def _serve(ctrl, coordinator: Coordinator, remote_groups: int, main_done) -> Non
             else:
                 time.sleep(0.02)
     except BaseException as e:  # noqa: BLE001 (a thread's exception would vanish)
-        print(f"sphere-triax: error in the batch queue: {type(e).__name__}: {_one_line(e)}")
+        if os.environ.get("SPHERE_TRIAX_TRACEBACK"):
+            import traceback  # noqa: PLC0415
+
+            traceback.print_exc(file=coordinator.stderr)
+        coordinator.error(f"in the batch queue: {type(e).__name__}: {_one_line(e)}")
         _end_everything(coordinator.world, 1)
 
 
