@@ -440,14 +440,7 @@ def _reconcile(batch: Batch, out: Path, indices, retry_failed: bool):
         job = batch.jobs[i]
         entry = copy.deepcopy(old.get(job.name)) or _fresh_entry(job)
         folder = out / job.name
-        if folder.exists() and not folder.is_dir():
-            raise BatchError(f"{folder}: exists and is not a folder (job {job.name})")
         state = folder_state(folder, job.scene)
-        if state == "other":
-            raise BatchError(
-                f"{folder}: holds a completed run of another scene than job {job.name}'s; "
-                "move it away or choose another --out"
-            )
         if state == "done":
             if entry["status"] != "done":
                 _set_status(entry, "done", None)
@@ -468,6 +461,23 @@ def _reconcile(batch: Batch, out: Path, indices, retry_failed: bool):
             queue.append(i)
         patch[job.name] = entry
     return patch, queue, notes
+
+
+def _check_folders(batch: Batch, out: Path, indices) -> None:
+    """Refuse job folders the batch may not write into (read only: before anything is
+    written)."""
+    if out.exists() and not out.is_dir():
+        raise BatchError(f"--out {out}: exists and is not a folder")
+    for i in indices:
+        job = batch.jobs[i]
+        folder = out / job.name
+        if folder.exists() and not folder.is_dir():
+            raise BatchError(f"{folder}: exists and is not a folder (job {job.name})")
+        if folder_state(folder, job.scene) == "other":
+            raise BatchError(
+                f"{folder}: holds a completed run of another scene than job {job.name}'s; "
+                "move it away or choose another --out"
+            )
 
 
 def prepare(
@@ -493,13 +503,13 @@ def prepare(
     ranks = world_size if job is not None else batch.ranks_per_job
     if check_processes and world_size % ranks:
         raise BatchError(
-            f"{batch.path}: ranks_per_job = {ranks} does not divide the {world_size} "
-            f"processes: start a multiple of {ranks} processes (mpirun -n {ranks}, ...)"
+            f"{batch_file}: ranks_per_job = {ranks} does not divide "
+            f"{_count(world_size, 'process')}: start a multiple of {ranks} (mpirun -n {ranks}, ...)"
         )
-    if check_processes and world_size > 1 and not thread_multiple:
+    if check_processes and world_size // ranks > 1 and not thread_multiple:
         raise BatchError(
             "batch: the MPI library does not provide MPI_THREAD_MULTIPLE, which the job "
-            "queue on rank 0 needs: run one job per process count (--job) or another MPI"
+            "queue of several groups needs: run the jobs one at a time (--job INDEX)"
         )
     indices = range(n) if job is None else [job]
     memory = physical_memory_mb()
@@ -507,9 +517,10 @@ def prepare(
         reasons = estimate(batch.jobs[i].scene).beyond_limits(memory)
         if reasons and not force:
             raise BatchError(
-                f"{batch.path}: job {batch.jobs[i].name}: too big to run (estimated: "
+                f"{batch_file}: job {batch.jobs[i].name}: too big to run (estimated: "
                 f"{'; '.join(reasons)}); give --force to run it anyway"
             )
+    _check_folders(batch, out, indices)
     try:
         check_writable(out)
     except RunFolderError as e:
