@@ -82,14 +82,14 @@ class BatchError(ValueError):
 class Job:
     index: int
     name: str  # also its folder under --out
-    scene_file: Path  # absolute
+    scene_file: Path | None  # absolute; None for a scene made in Python (study)
     overrides: dict[str, Any]  # dotted scene key -> value, as given in the matrix
     scene: Scene
 
 
 @dataclass(frozen=True)
 class Batch:
-    path: Path  # absolute
+    path: Path | None  # the batch file, absolute; None for jobs made in Python (study)
     ranks_per_job: int
     jobs: tuple[Job, ...]
 
@@ -286,6 +286,13 @@ def _count(n: int, word: str) -> str:
     return f"{n} {word}" + ("" if n == 1 else "es" if word.endswith("s") else "s")
 
 
+def batch_of_scenes(scenes: dict[str, Scene], ranks_per_job: int = 1) -> Batch:
+    """Jobs from scenes made in Python, keyed by folder name (the study matrix, whose final
+    strains come from the model): then :func:`plan_batch` and :func:`run` as for a batch file."""
+    jobs = (Job(i, name, None, {}, scene) for i, (name, scene) in enumerate(scenes.items()))
+    return Batch(None, ranks_per_job, tuple(jobs))
+
+
 def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
@@ -372,7 +379,7 @@ def _fresh_entry(job: Job) -> dict:
         "index": job.index,
         "name": job.name,
         "folder": job.name,
-        "scene_file": str(job.scene_file),
+        "scene_file": job.scene_file and str(job.scene_file),
         "overrides": job.overrides,
         "status": "pending",
         "reason": None,
@@ -396,10 +403,10 @@ def write_manifest(out: Path, batch: Batch, patch: dict[str, dict]) -> None:
         for job in batch.jobs:
             entry = entries.get(job.name) or _fresh_entry(job)
             entry.update(index=job.index, folder=job.name, overrides=job.overrides)
-            entry["scene_file"] = str(job.scene_file)
+            entry["scene_file"] = job.scene_file and str(job.scene_file)
             jobs.append(entry)
         doc = {
-            "batch_file": str(batch.path),
+            "batch_file": batch.path and str(batch.path),
             "ranks_per_job": batch.ranks_per_job,
             "updated": _now(),
             "statuses": {s: sum(e["status"] == s for e in jobs) for s in STATUSES},
@@ -480,30 +487,37 @@ def _check_folders(batch: Batch, out: Path, indices) -> None:
             )
 
 
-def prepare(
-    batch_file: str | Path,
+def prepare(batch_file: str | Path, out: str | Path, world_size: int, **options) -> Plan:
+    """Every check before any collective work (run on rank 0): the batch file and each
+    job's scene, then :func:`plan_batch`."""
+    return plan_batch(load_batch(batch_file), out, world_size, where=str(batch_file), **options)
+
+
+def plan_batch(
+    batch: Batch,
     out: str | Path,
     world_size: int,
     *,
+    where: str = "batch",
     job: int | None = None,
     retry_failed: bool = False,
     force: bool = False,
     thread_multiple: bool = True,
     check_processes: bool = True,
 ) -> Plan:
-    """Every check before any collective work (run on rank 0): the batch and each job's
-    scene, the process count, the size limits, --out; then the locks and the manifest."""
+    """The checks of a batch's jobs (run on rank 0): the process count, the size limits,
+    --out and the job folders; then the locks and the manifest. ``where`` names the batch
+    in messages."""
     from sphere_triax.estimate import estimate, physical_memory_mb  # noqa: PLC0415
 
     out = Path(out)
-    batch = load_batch(batch_file)
     n = len(batch.jobs)
     if job is not None and not 0 <= job < n:
         raise BatchError(f"--job {job}: the batch has jobs 0 to {n - 1}")
     ranks = world_size if job is not None else batch.ranks_per_job
     if check_processes and world_size % ranks:
         raise BatchError(
-            f"{batch_file}: ranks_per_job = {ranks} does not divide "
+            f"{where}: ranks_per_job = {ranks} does not divide "
             f"{_count(world_size, 'process')}: start a multiple of {ranks} (mpirun -n {ranks}, ...)"
         )
     if check_processes and world_size // ranks > 1 and not thread_multiple:
@@ -517,7 +531,7 @@ def prepare(
         reasons = estimate(batch.jobs[i].scene).beyond_limits(memory)
         if reasons and not force:
             raise BatchError(
-                f"{batch_file}: job {batch.jobs[i].name}: too big to run (estimated: "
+                f"{where}: job {batch.jobs[i].name}: too big to run (estimated: "
                 f"{'; '.join(reasons)}); give --force to run it anyway"
             )
     _check_folders(batch, out, indices)
@@ -553,6 +567,8 @@ def _command_prefix() -> list[str]:
 def slurm_script(plan: Plan, retry_failed: bool) -> str:
     """A job array of the batch: task i runs job i with srun on ranks_per_job processes."""
     b, out = plan.batch, plan.out.resolve()
+    if b.path is None:
+        raise BatchError("--emit-slurm: only a batch file can be run as a SLURM array")
     argv = [*_command_prefix(), "batch", str(b.path), "--out", str(out)]
     if retry_failed:
         argv.append("--retry-failed")
