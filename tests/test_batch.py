@@ -24,7 +24,7 @@ import pytest
 from mpi4py import MPI
 
 from conftest import make_shared_tmp, mpirun, on_every_rank
-from sphere_triax.batch import RUN_LOCK, job_name
+from sphere_triax.batch import RUN_LOCK, job_name, load_batch
 from sphere_triax.cli import main
 from sphere_triax.scene import load_scene
 
@@ -451,6 +451,29 @@ def test_a_list_of_scene_files_runs_one_job_each(capsys):
     assert on_every_rank(all(e["status"] == "done" for e in entries.values()))
     assert on_every_rank(load_scene(root / "o" / "elastic" / "scene.toml").plastic is False)
     assert on_every_rank(comm.rank > 0 or "2 jobs: 2 done" in out)
+
+
+def test_a_matrix_applies_to_each_listed_scene(tmp_path):
+    (tmp_path / "a.toml").write_text(SCENE)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "b.toml").write_text(SCENE.replace("final_strain = 0.1", ""))
+    (tmp_path / "x.toml").write_text(
+        'scenes = ["a.toml", "sub/b.toml"]\n[matrix.material]\npoisson = [0.3, 0.4]\n'
+        "[matrix.solver.petsc_options]\nsnes_max_it = [40]\n"
+    )
+    batch = load_batch(tmp_path / "x.toml")
+    assert [j.name for j in batch.jobs] == [
+        "a_material.poisson=0.3_solver.petsc_options.snes_max_it=40",
+        "a_material.poisson=0.4_solver.petsc_options.snes_max_it=40",
+        "b_material.poisson=0.3_solver.petsc_options.snes_max_it=40",
+        "b_material.poisson=0.4_solver.petsc_options.snes_max_it=40",
+    ]
+    assert [j.scene.material.poisson for j in batch.jobs] == [0.3, 0.4, 0.3, 0.4]
+    assert all(j.scene.solver.petsc_options == {"snes_max_it": "40"} for j in batch.jobs)
+    assert all(j.scene.material.yield_stress == 100.0 for j in batch.jobs)  # the base's
+    # The base's given keys stay given: b.toml leaves final_strain to its default (0.2).
+    assert [j.scene.loading.final_strain for j in batch.jobs] == [0.1, 0.1, 0.2, 0.2]
+    assert batch.jobs[2].scene_file == (tmp_path / "sub" / "b.toml").resolve()
 
 
 def test_job_names_are_readable_safe_and_unique():
