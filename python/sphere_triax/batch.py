@@ -16,7 +16,8 @@ interrupted and pending ones again from the start (the tool's files in their fol
 replaced; run resume is not used yet) and, with ``--retry-failed``, the failed ones.
 ``DIR/batch.lock`` (POSIX record locks) keeps two batches, or a batch and SLURM tasks, from
 running the same jobs at once, so a job found ``running`` in the manifest is known to have
-been killed. Pure Python and MPI here; DOLFINx only inside the jobs.
+been killed; Ctrl-C marks the running jobs ``interrupted`` at once. DOLFINx is imported
+only to run jobs: reading, checking and planning a batch is pure Python.
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ from typing import Any
 from sphere_triax.files import atomic_write_text, umask_mode
 from sphere_triax.run_folder import RunFolderError, check_writable, existing_results
 from sphere_triax.scene import (
-    _SECTIONS,
     Scene,
     SceneError,
     check_petsc_option_name,
@@ -71,6 +71,8 @@ AGREE_TIMEOUT_S = 30.0
 #: groups starting the same scene compile the same forms at the same time).
 JIT_WAIT_S = 600
 TAG_REQUEST, TAG_REPLY = 71, 72
+#: The scene's sections and their dataclasses (what a dotted matrix key may name).
+SECTIONS = {f.name: type(getattr(Scene(), f.name)) for f in dataclasses.fields(Scene)}
 
 
 class BatchError(ValueError):
@@ -129,13 +131,13 @@ def _flatten(table: dict, prefix: str = ""):
 def _field_type(where: str, key: str) -> str:
     """The declared type of the scene key ``key`` (``solver.petsc_options.NAME`` too)."""
     parts = key.split(".")
-    if parts[0] not in _SECTIONS:
+    if parts[0] not in SECTIONS:
         raise BatchError(
-            f"{where}: {parts[0]!r} is not a scene section (known: {', '.join(_SECTIONS)})"
+            f"{where}: {parts[0]!r} is not a scene section (known: {', '.join(SECTIONS)})"
         )
     if len(parts) < 2:
         raise BatchError(f"{where}: give a dotted scene key such as {parts[0]}.KEY")
-    fields = {f.name: f for f in dataclasses.fields(_SECTIONS[parts[0]])}
+    fields = {f.name: f for f in dataclasses.fields(SECTIONS[parts[0]])}
     if parts[1] not in fields:
         raise BatchError(
             f"{where}: {parts[1]!r} is not a key of [{parts[0]}] (known: {', '.join(fields)})"
@@ -858,7 +860,7 @@ def run(plan: Plan, world) -> int:
                     index = coordinator.handle(color, result)
                 else:
                     ctrl.send((color, result), dest=0, tag=TAG_REQUEST)
-                    index = ctrl.recv(source=0, tag=TAG_REPLY)
+                    index = _receive(ctrl, TAG_REPLY)
             index = sub.bcast(index, root=0)
             if index is None:
                 break
@@ -882,6 +884,14 @@ def run(plan: Plan, world) -> int:
             release_run_lock(plan.out)
         for c in (ctrl, guard, sub):
             c.Free()
+
+
+def _receive(ctrl, tag: int):
+    """Rank 0's reply, waited for with sleeps (rank 0's queue thread may wait for the
+    interpreter while its main thread is inside a long solve; MPICH would spin)."""
+    while not ctrl.Iprobe(source=0, tag=tag):
+        time.sleep(0.01)
+    return ctrl.recv(source=0, tag=tag)
 
 
 def _wait_for_everyone(world) -> None:
