@@ -275,7 +275,11 @@ def test_sigint_marks_the_running_jobs_interrupted(space):
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: mpirun forwards it to the ranks
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
-    assert "batch: stopped by SIGINT: 2 jobs interrupted; the same command continues" in stdout
+    assert "batch: stopped by SIGINT: 2 jobs interrupted; the same command continues" in stdout, (
+        stdout,
+        stderr,
+        (out / "manifest.json").read_text(),
+    )
     assert "Traceback" not in stderr
     entries = _by_name(out)
     statuses = sorted(entries[n]["status"] for n in NAMES)

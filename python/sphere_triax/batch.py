@@ -70,6 +70,8 @@ AGREE_TIMEOUT_S = 30.0
 #: is shorter than the compilation of the plastic P2 Jacobian on a loaded machine, and two
 #: groups starting the same scene compile the same forms at the same time).
 JIT_WAIT_S = 600
+#: How long the other ranks wait, after Ctrl-C, for rank 0 to record it and end them.
+INTERRUPT_WAIT_S = 10.0
 TAG_REQUEST, TAG_REPLY = 71, 72
 #: The scene's sections and their dataclasses (what a dotted matrix key may name).
 SECTIONS = {f.name: type(getattr(Scene(), f.name)) for f in dataclasses.fields(Scene)}
@@ -617,6 +619,7 @@ def _end_everything(world, status: int) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     if world.size > 1:
+        time.sleep(0.2)  # mpirun forwards what was printed before it tears the job down
         world.Abort(status)
     os._exit(status)
 
@@ -877,7 +880,9 @@ def run(plan: Plan, world) -> int:
     except KeyboardInterrupt:  # Ctrl-C reaches every rank of an mpirun
         if coordinator is not None:
             coordinator.interrupt(signal.SIGINT)  # marks the running jobs, ends every rank
-        time.sleep(1.0)  # rank 0 first, if it got the signal too
+        # Rank 0 ends every rank once it has written the manifest (it got the signal too,
+        # but may be slower to act on a loaded machine); end here only if it never does.
+        time.sleep(INTERRUPT_WAIT_S)
         _end_everything(world, 130)
     finally:
         if world.rank == 0:
