@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml scripts/setup.sh
 	touch $(STAMP)
 
 run: setup
-	$(BIN)/sphere-triax run demos/scenes/default.toml --out $(OUT)
+	$(BIN)/sphere-triax run demos/scenes/default.toml --out $(OUT) --resume
 
 test: setup
 	$(BIN)/ruff check python tests demos benchmarks
