@@ -63,21 +63,24 @@ NAMES = [
     "material.yield_stress=200_loading.rates=0-0-0.5",
 ]
 
-# The real command line; HANG=NAME: every job but NAME sleeps instead of running (until it
-# is killed); FAIL=NAME[:RANK]: job NAME raises on every rank of its group (or on RANK of
-# the group only); AGREE=SECONDS: how long the ranks of a group wait for each other.
+# The real command line; HANG=NAME: every job but NAME waits before it starts until the
+# process gets a signal (SIGKILL, or SIGINT/SIGTERM: then the run starts and stops at once);
+# FAIL=NAME[:RANK]: job NAME raises on every rank of its group (or on RANK of the group
+# only); AGREE=SECONDS: how long the ranks of a group wait for each other.
 WRAPPER = """
 import os, sys, time
 from mpi4py import MPI
 import sphere_triax.batch as batch
 import sphere_triax.simulation as simulation
+from sphere_triax import interrupt
 
 real = simulation.simulate
 
 def simulate(scene, out_dir=None, comm=MPI.COMM_WORLD, *args, **kwargs):
     name = os.path.basename(str(out_dir))
     if os.environ.get("HANG") and name != os.environ["HANG"]:
-        time.sleep(3600)
+        while not interrupt.requested():
+            time.sleep(0.05)
     job, _, rank = os.environ.get("FAIL", "").partition(":")
     if name == job and (not rank or comm.rank == int(rank)):
         raise RuntimeError(f"injected failure on rank {comm.rank}")
@@ -131,6 +134,10 @@ def _manifest(out):
 
 def _by_name(out):
     return {e["name"]: e for e in _manifest(out)["jobs"]}
+
+
+def _curves(folder):
+    return np.genfromtxt(folder / "curves.csv", delimiter=",", names=True)
 
 
 def _history(entry):
@@ -224,8 +231,7 @@ def test_four_jobs_run_two_at_a_time_and_match_a_plain_run(space):
         overrides = entry["overrides"]
         assert scene.material.yield_stress == overrides["material.yield_stress"]
         assert list(scene.loading.rates) == overrides["loading.rates"]
-        curves = np.genfromtxt(folder / "curves.csv", delimiter=",", names=True)
-        forces[entry["name"]] = curves["F_z"][-1]
+        forces[entry["name"]] = _curves(folder)["F_z"][-1]
     # The same scene run here, serially, outside the batch: the same forces (a group of
     # one process is a serial run).
     scene = load_scene(out / NAMES[2] / "scene.toml")
@@ -261,7 +267,7 @@ def test_a_killed_batch_runs_only_its_unfinished_jobs_again(space):
     killed = [n for n in NAMES if before[n]["status"] == "running"]
     pending = [n for n in NAMES if before[n]["status"] == "pending"]
     for n in killed:
-        assert after[n]["attempts"] == 2
+        assert after[n]["attempts"] == 2 and after[n]["resumed"] is False  # nothing to resume
         assert _history(after[n]) == ["running", "interrupted", "running", "done"]
         assert after[n]["history"][1]["reason"] == "found running at the start of a rerun"
     assert len(pending) == 1 and after[pending[0]]["attempts"] == 1
@@ -269,24 +275,39 @@ def test_a_killed_batch_runs_only_its_unfinished_jobs_again(space):
 
 @pytest.mark.mpi
 @subprocess_only
-def test_sigint_marks_the_running_jobs_interrupted(space):
-    out = space / "sigint"
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_interrupts_the_running_jobs_and_a_rerun_resumes_them(space, signum):
+    """mpirun forwards SIGINT (Ctrl-C) and SIGTERM (SLURM's first word) to the ranks; the
+    running jobs stop at their last converged state, the pending one does not start, and
+    the rerun resumes the interrupted jobs from their checkpoints."""
+    name = signal.Signals(signum).name
+    out = space / f"signal_{name}"
     proc = _start_hanging(space, out)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: mpirun forwards it to the ranks
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
-    assert "batch: stopped by SIGINT: 2 jobs interrupted; the same command continues" in stdout, (
-        stdout,
-        stderr,
-        (out / "manifest.json").read_text(),
-    )
+    os.killpg(proc.pid, signum)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signum, stderr
+    assert f"stopped by {name}: the same command continues" in stdout.splitlines()[-1]
     assert "Traceback" not in stderr
     entries = _by_name(out)
-    statuses = sorted(entries[n]["status"] for n in NAMES)
+    statuses = [entries[n]["status"] for n in NAMES]
     assert statuses == ["done", "interrupted", "interrupted", "pending"]
-    for e in entries.values():
-        if e["status"] == "interrupted":
-            assert e["reason"] == "the batch got SIGINT" and e["ended"] is not None
+    for n in NAMES[1:3]:
+        assert entries[n]["reason"].startswith(f"interrupted by {name} at strain 0;")
+        assert json.loads((out / n / "run.json").read_text())["status"] == "interrupted"
+        assert (out / n / "checkpoint.h5").is_file()
+
+    again = _batch(space, 2, "four_1.toml", "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert sorted(_started(again.stdout)) == sorted(NAMES[1:])
+    entries = _by_name(out)
+    assert [entries[n]["resumed"] for n in NAMES[1:]] == [True, True, False]
+    assert _history(entries[NAMES[1]]) == ["running", "interrupted", "running", "done"]
+    # The walls' speed does not change a quasi-static curve: each resumed job must give the
+    # curve of its uninterrupted twin (job 0 ran through; job 3 ran after the rerun began).
+    for resumed, twin in ((NAMES[1], NAMES[0]), (NAMES[2], NAMES[3])):
+        a, b = (_curves(out / n) for n in (resumed, twin))
+        assert len(a) == len(b) == 3
+        np.testing.assert_allclose(a["F_z"], b["F_z"], rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.mpi
@@ -328,6 +349,8 @@ def test_failed_jobs_are_kept_apart_and_retried_on_request(space, ranks):
     entries = _by_name(out)
     assert entries[raising]["status"] == "done" and entries[raising]["attempts"] == 2
     assert all(entries[n]["status"] == "failed" and entries[n]["attempts"] == 2 for n in newton)
+    # A stopped run leaves a checkpoint: the retry continues from it (and stops again).
+    assert [entries[n]["resumed"] for n in (raising, *newton)] == [False, True, True]
     assert entries[good]["attempts"] == 1
     assert (out / good / "run.json").stat().st_mtime_ns == mtime
 

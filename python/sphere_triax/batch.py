@@ -11,13 +11,15 @@ job did. The scheduling is MPI's and SLURM's, not ours:
 A job that fails (Newton gives up, a Python exception on the ranks of its group) is marked
 ``failed`` with the reason and the batch goes on; an error that only some ranks of a group
 saw ends every process (MPI_Abort), since the others may wait in a collective call for ever.
-A rerun skips the done jobs (run.json ``completed`` for the same resolved scene), runs the
-interrupted and pending ones again from the start (the tool's files in their folders are
-replaced; run resume is not used yet) and, with ``--retry-failed``, the failed ones.
+SIGINT and SIGTERM (interrupt.py) stop the running jobs at their last converged state on
+every rank; they are marked ``interrupted`` and no further job starts. A rerun skips the
+done jobs (run.json ``completed`` for the same resolved scene), resumes the interrupted and
+killed ones from their checkpoints (run_folder.can_resume; from the start when there is
+none) and runs the pending ones; the failed ones only with ``--retry-failed``.
 ``DIR/batch.lock`` (POSIX record locks) keeps two batches, or a batch and SLURM tasks, from
 running the same jobs at once, so a job found ``running`` in the manifest is known to have
-been killed; Ctrl-C marks the running jobs ``interrupted`` at once. DOLFINx is imported
-only to run jobs: reading, checking and planning a batch is pure Python.
+been killed (SIGKILL). DOLFINx is imported only to run jobs: reading, checking and planning
+a batch is pure Python.
 """
 
 from __future__ import annotations
@@ -32,7 +34,6 @@ import json
 import os
 import re
 import shlex
-import signal
 import sys
 import threading
 import time
@@ -44,8 +45,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from sphere_triax import interrupt
 from sphere_triax.files import atomic_write_text, umask_mode
-from sphere_triax.run_folder import RunFolderError, check_writable, existing_results
+from sphere_triax.run_folder import (
+    RunFolderError,
+    can_resume,
+    check_writable,
+    existing_results,
+)
 from sphere_triax.scene import (
     Scene,
     SceneError,
@@ -70,8 +77,6 @@ AGREE_TIMEOUT_S = 30.0
 #: is shorter than the compilation of the plastic P2 Jacobian on a loaded machine, and two
 #: groups starting the same scene compile the same forms at the same time).
 JIT_WAIT_S = 600
-#: How long the other ranks wait, after Ctrl-C, for rank 0 to record it and end them.
-INTERRUPT_WAIT_S = 10.0
 TAG_REQUEST, TAG_REPLY = 71, 72
 #: The scene's sections and their dataclasses (what a dotted matrix key may name).
 SECTIONS = {f.name: type(getattr(Scene(), f.name)) for f in dataclasses.fields(Scene)}
@@ -388,6 +393,7 @@ def _fresh_entry(job: Job) -> dict:
         "status": "pending",
         "reason": None,
         "attempts": 0,
+        "resumed": None,  # whether the last attempt continued from a checkpoint
         "wall_time_s": None,
         "git_sha": None,
         "ranks": None,
@@ -642,7 +648,7 @@ class Coordinator:
         self.started = 0
         self.sha = git_sha()
         self.lock = threading.Lock()
-        self.stopped = False
+        self.signal = 0  # the SIGINT/SIGTERM that stopped the batch, 0 = none
         # The streams of now: FFCx swaps sys.stdout (for the whole process) while it
         # compiles in the main thread, and the queue thread prints meanwhile.
         self.stdout, self.stderr = sys.stdout, sys.stderr
@@ -665,7 +671,8 @@ class Coordinator:
         with self.lock:
             if result is not None:
                 self._finish(result)
-            if self.stopped or not self.queue:
+            self.signal = self.signal or interrupt.requested()
+            if self.signal or not self.queue:
                 return None
             i = self.queue.popleft()
             self._start(i, group)
@@ -680,6 +687,7 @@ class Coordinator:
             started=_now(),
             ended=None,
             wall_time_s=None,
+            resumed=None,
             git_sha=self.sha,
             ranks=self.plan.ranks_per_job,
         )
@@ -697,28 +705,14 @@ class Coordinator:
         entry = self.entries[job.name]
         _set_status(entry, result["status"], result["reason"])
         entry.update(ended=_now(), wall_time_s=round(result["wall_time_s"], 3))
+        entry["resumed"] = result["resumed"]
         self.running.pop(i, None)
         self.results[i] = result
+        self.signal = self.signal or result["signal"]
         self._write([job.name])
-        text = f"{job.name}: {result['status']} in {result['wall_time_s']:.1f} s"
+        resumed = " (resumed from its checkpoint)" if result["resumed"] else ""
+        text = f"{job.name}: {result['status']} in {result['wall_time_s']:.1f} s{resumed}"
         self._line(text + (f": {result['reason']}" if result["reason"] else ""))
-
-    def interrupt(self, signum: int) -> None:
-        """A signal: mark the running jobs interrupted and end every process. (SIGTERM has
-        no handler here: gmsh.initialize puts it back to the default, and a job killed by
-        it is found ``running`` by the next run, which marks it interrupted.)"""
-        name = signal.Signals(signum).name
-        if self.lock.acquire(timeout=10):
-            self.stopped = True
-            names = [self.plan.batch.jobs[i].name for i in self.running]
-            for n in names:
-                _set_status(self.entries[n], "interrupted", f"the batch got {name}")
-                self.entries[n]["ended"] = _now()
-            self._write(names)
-            self._line(
-                f"stopped by {name}: {len(names)} jobs interrupted; the same command continues"
-            )
-        _end_everything(self.world, 128 + signum)
 
     def summary(self) -> tuple[str, int]:
         entries = [self.entries[j.name] for j in self.plan.batch.jobs]
@@ -730,6 +724,9 @@ class Coordinator:
         if failed:
             text += f" (failed: {', '.join(failed)}; --retry-failed runs them again)"
         status = 0 if counts["done"] == len(entries) else 1
+        if self.signal:
+            text += f"; stopped by {interrupt.name(self.signal)}: the same command continues"
+            status = interrupt.exit_status(self.signal)
         return f"{_count(len(entries), 'job')}: {text}; manifest {self.plan.out / MANIFEST}", status
 
 
@@ -768,11 +765,22 @@ def _run_job(job: Job, out: Path, world, sub, guard) -> dict:
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
     t0 = time.perf_counter()
-    status, reason, error = "failed", None, None
+    folder = out / job.name
+    status, reason, error, signum = "failed", None, None, 0
+    resume = False  # an interrupted or killed run with a checkpoint continues from it
+    if sub.rank == 0:
+        try:
+            resume = can_resume(folder, job.scene)
+        except Exception:  # noqa: BLE001 (then the run starts again: it replaces its files)
+            resume = False
+    resume = sub.bcast(resume, root=0)
     try:
-        # Rerun from the start: the writer replaces the tool's files of the earlier attempt.
-        outcome = simulate(job.scene, out / job.name, sub)[0]  # the problem is freed here
-        status, reason = ("done", None) if outcome.completed else ("failed", outcome.message)
+        outcome = simulate(job.scene, folder, sub, resume=resume)[0]  # frees the problem
+        signum = outcome.interrupted
+        if outcome.completed:
+            status = "done"
+        else:
+            status, reason = "interrupted" if signum else "failed", outcome.message
     except Exception as e:  # the group agrees below; MPI-level failures end the world there
         if os.environ.get("SPHERE_TRIAX_TRACEBACK"):
             import traceback  # noqa: PLC0415
@@ -788,6 +796,8 @@ def _run_job(job: Job, out: Path, world, sub, guard) -> dict:
         "status": status,
         "reason": reason,
         "wall_time_s": time.perf_counter() - t0,
+        "resumed": resume,
+        "signal": signum,
     }
 
 
@@ -855,40 +865,41 @@ def run(plan: Plan, world) -> int:
                 target=_serve, args=(ctrl, coordinator, groups - 1, main_done), daemon=True
             )
             server.start()
-        result = None
-        while True:
-            index = None
-            if sub.rank == 0:
-                if world.rank == 0:
-                    index = coordinator.handle(color, result)
-                else:
-                    ctrl.send((color, result), dest=0, tag=TAG_REQUEST)
-                    index = _receive(ctrl, TAG_REPLY)
-            index = sub.bcast(index, root=0)
-            if index is None:
-                break
-            result = _run_job(plan.batch.jobs[index], plan.out, world, sub, guard)
-        main_done.set()
-        if server is not None:
-            server.join()
-        _wait_for_everyone(world)
+        # On every rank, until every group is done: a signal stops the running jobs at
+        # their last converged state and the queue, never the process in the middle.
+        with interrupt.handling():
+            _run_queue(plan, world, sub, guard, ctrl, coordinator, color)
+            main_done.set()
+            if server is not None:
+                server.join()
+            _wait_for_everyone(world)
         status = 0
         if coordinator is not None:
             text, status = coordinator.summary()
             coordinator._line(text)
         return world.bcast(status, root=0)
-    except KeyboardInterrupt:  # Ctrl-C reaches every rank of an mpirun
-        if coordinator is not None:
-            coordinator.interrupt(signal.SIGINT)  # marks the running jobs, ends every rank
-        # Rank 0 ends every rank once it has written the manifest (it got the signal too,
-        # but may be slower to act on a loaded machine); end here only if it never does.
-        time.sleep(INTERRUPT_WAIT_S)
-        _end_everything(world, 130)
     finally:
         if world.rank == 0:
             release_run_lock(plan.out)
         for c in (ctrl, guard, sub):
             c.Free()
+
+
+def _run_queue(plan: Plan, world, sub, guard, ctrl, coordinator, color: int) -> None:
+    """Take jobs from rank 0 and run them on this group until it says stop."""
+    result = None
+    while True:
+        index = None
+        if sub.rank == 0:
+            if world.rank == 0:
+                index = coordinator.handle(color, result)
+            else:
+                ctrl.send((color, result), dest=0, tag=TAG_REQUEST)
+                index = _receive(ctrl, TAG_REPLY)
+        index = sub.bcast(index, root=0)
+        if index is None:
+            return
+        result = _run_job(plan.batch.jobs[index], plan.out, world, sub, guard)
 
 
 def _receive(ctrl, tag: int):
