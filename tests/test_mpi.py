@@ -83,4 +83,6 @@ def test_np1_equals_np2(tmp_path, name):
         scale = max(np.abs(a[col]).max(), 1e-300)
         # Newton stops at a residual of 1e-6 N (forces ~1e-9 relative), far below 1e-8
         assert np.abs(a[col] - b[col]).max() <= 1e-8 * scale, col
-    assert np.array_equal(a["newton_its"], b["newton_its"])
+    # a Newton solve may end one iteration apart when its last residual lands within
+    # round-off of the tolerance (tests/test_restart.py: COUNTERS)
+    assert np.abs(a["newton_its"] - b["newton_its"]).max() <= 1

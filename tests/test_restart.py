@@ -154,12 +154,22 @@ def _csv(folder: Path) -> np.ndarray:
     return np.genfromtxt(folder / "curves.csv", delimiter=",", names=True)
 
 
-def _largest_difference(a: dict, b: dict) -> float:
-    """Largest difference of two curve sets, relative to each column's largest value."""
+#: Integer counters of the solver: equal at the same process count; across counts a Newton
+#: solve may end one iteration earlier or later, when its last residual lands within
+#: round-off of the tolerance (the sums of a 2-rank assembly differ by ~1e-13).
+COUNTERS = ("newton_its", "cutbacks")
+
+
+def _largest_difference(a: dict, b: dict, across_counts: bool = False) -> float:
+    """Largest difference of two curve sets, relative to each column's largest value; with
+    ``across_counts`` the solver's counters are held to one iteration per row instead."""
     assert a.keys() == b.keys()
     worst = 0.0
     for k in a:
         assert a[k].shape == b[k].shape, k
+        if across_counts and k in COUNTERS:
+            assert np.abs(a[k] - b[k]).max() <= 1, (k, a[k], b[k])
+            continue
         scale = max(float(np.max(np.abs(a[k]))), 1e-300)
         worst = max(worst, float(np.max(np.abs(a[k] - b[k]))) / scale)
     return worst
@@ -239,7 +249,9 @@ def test_resume_on_two_processes_after_a_kill_on_one(workspace):
     out = _killed_copy(workspace, "resumed_2")
     run = _cli("run", workspace / "s.toml", "--out", out, "--resume", "-q", ranks=2)
     assert run.returncode == 0, run.stderr
-    difference = _largest_difference(_curves(out), _curves(workspace / "reference"))
+    difference = _largest_difference(
+        _curves(out), _curves(workspace / "reference"), across_counts=True
+    )
     assert difference <= 1e-8, difference
     summary = json.loads((out / "run.json").read_text())
     assert summary["mpi_size"] == 2 and summary["resumes"][0]["mpi_size"] == 2
@@ -311,7 +323,9 @@ def test_sigterm_to_mpirun_stops_newton_on_both_ranks(workspace):
     assert summary["status"] == "interrupted" and summary["mpi_size"] == 2
     run = _cli("run", workspace / "s.toml", "--out", out, "--resume", "-q")
     assert run.returncode == 0, run.stderr
-    difference = _largest_difference(_curves(out), _curves(workspace / "reference"))
+    difference = _largest_difference(
+        _curves(out), _curves(workspace / "reference"), across_counts=True
+    )
     assert difference <= 1e-8, difference
 
 
