@@ -33,11 +33,12 @@ def hertz_run():
     d = np.array([r.displacement[2] for r in outcome.records[1:]])
     force = np.array([r.force[2] for r in outcome.records[1:]])
     pen = np.array([r.max_penetration for r in outcome.records[1:]])
-    return d, force, pen
+    area = np.array([r.contact_area[2] for r in outcome.records[1:]])
+    return d, force, pen, area
 
 
 def test_hertz_within_three_percent(hertz_run):
-    d, force, _ = hertz_run
+    d, force, _, _ = hertz_run
     ratio = force / hertz_force(d)
     assert np.all(np.abs(ratio - 1.0) <= 0.03), ratio
 
@@ -48,7 +49,7 @@ def test_hertz_ratio_tends_to_one(hertz_run):
     ratio(sqrt(d/R0)) must extrapolate to 1 at d = 0 (within 1 %, the mesh error at the
     smallest d), with a slope below the half-space bound 1.5 (4/3)(3 - 2 nu)/(2 pi (1 - nu))
     = 1.09 (Boussinesq displacement at depth R0 added to d)."""
-    d, force, pen = hertz_run
+    d, force, pen, _ = hertz_run
     ratio = force / hertz_force(d)
     slope, intercept = np.polyfit(np.sqrt(d / R0), ratio, 1)
     bound = 1.5 * (4.0 / 3.0) * (3 - 2 * NU) / (2 * np.pi * (1 - NU))
@@ -56,6 +57,15 @@ def test_hertz_ratio_tends_to_one(hertz_run):
     assert 0.0 < slope < bound, (intercept, slope)
     assert np.all(np.diff(ratio) > 0)
     assert np.all(pen < 2e-3 * d)  # penalty error on d below 0.2 % (0.3 % on F)
+
+
+def test_hertz_contact_area(hertz_run):
+    """The measured contact area (curves column A_z) against Hertz's pi a^2 = pi R0 d. The
+    patch edge is resolved by the quadrature points of the pole facets: measured 1.2-3.8 %
+    below (a ring of facets is 0.002 mm on a = 0.016-0.027 mm), no trend to exceed 5 %."""
+    d, _, _, area = hertz_run
+    ratio = area / (np.pi * R0 * d)
+    assert np.all(np.abs(ratio - 1.0) <= 0.05), ratio
 
 
 def _triaxial(pole_size):

@@ -43,7 +43,7 @@ from sphere_triax.stepping import LoadingState, StepRecord
 
 #: The LoadingState counters stored as attributes (the rest is handled one by one).
 _COUNTERS = ("step", "newton_iterations", "substeps", "cutbacks")
-_ARRAYS = ("displacement", "force", "force_estimate", "force_error")
+_ARRAYS = ("displacement", "force", "force_estimate", "force_error", "contact_area")
 
 
 class CheckpointError(RunFolderError):

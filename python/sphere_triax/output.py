@@ -70,6 +70,12 @@ SCHEMA = (
     Column("plastic_volume_fraction", "-", "volume fraction that flowed in the last sub-step"),
     Column("strain", "-", "engineering strain d / R0 of the fastest wall"),
     *(
+        Column(f"A_{a}", "mm^2", f"contact area on wall {a}, full particle (current)")
+        for a in "xyz"
+    ),
+    Column("free_radius", "mm", "radius of the best-fit sphere about the centre, free surface"),
+    Column("free_radius_spread", "mm", "RMS deviation of the free surface from that sphere"),
+    *(
         Column(f"F_{a}_est", "N", f"extrapolated force on wall {a} (solver.richardson only)")
         for a in "xyz"
     ),
@@ -135,6 +141,12 @@ def records_to_columns(records, radius: float, fastest_axis: int) -> dict[str, n
         cols[f"d_{a}"] = np.array([r.displacement[i] for r in records])
         cols[f"F_{a}"] = np.array([r.force[i] for r in records])
     cols["strain"] = cols[f"d_{'xyz'[fastest_axis]}"] / radius
+    for i, a in enumerate("xyz"):
+        cols[f"A_{a}"] = np.array(
+            [np.nan if r.contact_area is None else r.contact_area[i] for r in records]
+        )
+    cols["free_radius"] = np.array([r.free_radius for r in records])
+    cols["free_radius_spread"] = np.array([r.free_radius_spread for r in records])
     if records[-1].force_estimate is not None:
         for i, a in enumerate("xyz"):
             cols[f"F_{a}_est"] = np.array([r.force_estimate[i] for r in records])

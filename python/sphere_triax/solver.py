@@ -24,7 +24,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from sphere_triax import compat, interrupt
-from sphere_triax.contact import RigidWalls
+from sphere_triax.contact import OCTANT_TO_PARTICLE_FORCE, RigidWalls
 from sphere_triax.material import (
     J2Plasticity,
     NeoHookean,
@@ -157,6 +157,25 @@ class ParticleProblem:
             free = free * ufl.conditional(ufl.gt(self.walls.penetration(self.u, i), 0.0), 0.0, 1.0)
         self._surface_area = fem.form(da * ds_curved)
         self._free_area = fem.form(free * da * ds_curved)
+        # the model's assumptions (issue 10): each wall's contact area, and the free surface
+        # against a sphere about the centre (the symmetry planes fix the centre there): the
+        # least-squares radius is the area mean of |x|, its RMS deviation the spread
+        self._contact_area = {
+            i: fem.form(
+                ufl.conditional(ufl.gt(self.walls.penetration(self.u, i), 0.0), 1.0, 0.0)
+                * da
+                * ds_curved
+            )
+            for i in self.walls.axes
+        }
+        x = ufl.SpatialCoordinate(mesh) + self.u  # current position, centre at the origin
+        distance = ufl.sqrt(ufl.inner(x, x))
+        # the spread about the radius found first (not <|x|^2> - R^2, which cancels)
+        self._free_radius = fem.Constant(mesh, 0.0)
+        self._free_radius_moments = [
+            fem.form(free * distance * da * ds_curved),
+            fem.form(free * (distance - self._free_radius) ** 2 * da * ds_curved),
+        ]
         self.reference_volume = self.comm.allreduce(
             fem.assemble_scalar(fem.form(1.0 * dx)), op=MPI.SUM
         )
@@ -374,6 +393,30 @@ class ParticleProblem:
             for f in (self._free_area, self._surface_area)
         )
         return free / total
+
+    def contact_areas(self) -> np.ndarray:
+        """Current contact area of each wall (mm^2, full particle; 0 for undeclared walls):
+        the curved surface penetrating the wall, counted at the quadrature points."""
+        out = np.zeros(3)
+        for i, f in self._contact_area.items():
+            out[i] = OCTANT_TO_PARTICLE_FORCE * self.comm.allreduce(
+                fem.assemble_scalar(f), op=MPI.SUM
+            )
+        return out
+
+    def free_surface_radius(self) -> tuple[float, float]:
+        """Radius (mm) of the sphere about the centre that fits the free surface best (least
+        squares over its current area), and the RMS deviation from it (mm); NaN when no free
+        surface is left."""
+
+        def integral(form):
+            return self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+
+        free = integral(self._free_area)
+        if free <= 0.0:
+            return float("nan"), float("nan")
+        self._free_radius.value = radius = integral(self._free_radius_moments[0]) / free
+        return radius, float(np.sqrt(integral(self._free_radius_moments[1]) / free))
 
     def field_expressions(self) -> dict[str, ufl.core.expr.Expr]:
         """Scalar fields worth looking at (MPa, -): the writer projects them to DG0."""

@@ -52,6 +52,12 @@ class StepRecord:
     # ``force`` (force_estimate - force); None for a plain run
     force_estimate: np.ndarray | None = None
     force_error: np.ndarray | None = None
+    # the truncated-sphere model's assumptions, measured (issue 10): contact area of each
+    # wall (mm^2, full particle), and the free surface's best-fit radius about the centre
+    # and the RMS deviation from it (mm; NaN once no free surface is left)
+    contact_area: np.ndarray | None = None
+    free_radius: float = float("nan")
+    free_radius_spread: float = float("nan")
 
 
 @dataclass
@@ -91,6 +97,7 @@ class RunOutcome:
 def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
     force = problem.wall_forces()
     plastic_fraction, coalesced = zones.measure() if zones else (0.0, {})
+    radius, spread = problem.free_surface_radius()
     return StepRecord(
         step=step,
         time=problem.time,
@@ -106,6 +113,9 @@ def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int,
         free_surface_fraction=problem.free_surface_fraction(),
         plastic_volume_fraction=plastic_fraction,
         coalesced=coalesced,
+        contact_area=problem.contact_areas(),
+        free_radius=radius,
+        free_radius_spread=spread,
     )
 
 

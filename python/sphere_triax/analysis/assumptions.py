@@ -1,0 +1,134 @@
+"""The truncated-sphere model's assumptions, measured on the FEM runs (issue 10).
+
+The model (truncated_sphere.py) assumes that each contact is a flat disc of area
+S_i = pi (R^2 - r_i^2) carrying the pressure H, that the free surface is a sphere of radius
+R about the centre, and that the volume is the truncated sphere's V. The solver measures
+the same things (curves columns A_x/A_y/A_z, free_radius, free_radius_spread,
+volume_ratio; output.SCHEMA), so each assumption can be put beside its model value at the
+fitted H, per reported strain, up to the model's impingement:
+
+- contact area A_i (FEM) against S_i (model);
+- free-surface radius R (FEM, least squares about the centre) and its RMS spread, against
+  the model's R;
+- V / V0 (FEM) against the model's V / V0;
+- the mean contact pressure F_i / A_i (FEM) against H.
+
+H is therefore an *effective* hardness: the pressure that, spread over the model's S_i,
+gives the FEM force. Where the FEM contact is smaller than S_i its true mean pressure is
+higher than H by the same factor (F = H S = p_FEM A).
+Units: mm, mm^2, N, MPa.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sphere_triax.scene import AXES
+
+from .hardness_fit import load_curves
+from .truncated_sphere import engineering_strain, truncated_sphere_volume, wall_response
+
+__all__ = ["AssumptionRow", "assumption_rows", "assumptions_markdown", "has_assumption_columns"]
+
+#: Curves columns the comparison needs (runs made before they existed lack them).
+COLUMNS = ("A_x", "A_y", "A_z", "free_radius", "free_radius_spread", "volume_ratio")
+
+
+@dataclass(frozen=True)
+class AssumptionRow:
+    """One reported state of one run: FEM measurement beside the model at hardness H."""
+
+    strain: float
+    walls: tuple[str, ...]  # the loaded walls, in the order of the per-wall tuples
+    area_fem: tuple[float, ...]  # mm^2
+    area_model: tuple[float, ...]  # S_i, mm^2
+    pressure_fem: tuple[float, ...]  # F_i / A_i, MPa (NaN without contact)
+    hardness: float  # MPa
+    radius_fem: float  # mm
+    radius_spread_fem: float  # mm
+    radius_model: float  # mm
+    volume_fem: float  # V / V0
+    volume_model: float  # V / V0
+
+
+def has_assumption_columns(run_dir: str | Path) -> bool:
+    curves = load_curves(run_dir)
+    return all(k in curves.columns for k in COLUMNS)
+
+
+def assumption_rows(
+    run_dir: str | Path, walls, R0: float, H: float, kappa: float
+) -> list[AssumptionRow]:
+    """Rows for every reported state with contact and inside the model's range."""
+    curves = load_curves(run_dir)
+    missing = [k for k in COLUMNS if k not in curves.columns]
+    if missing:
+        raise KeyError(f"{run_dir}: curves lack the assumption columns {missing} (rerun)")
+    walls = np.asarray(walls, bool).reshape(3)
+    # raw forces: the same state as the measured areas (not the Richardson estimates)
+    d = curves.d
+    F = np.column_stack([curves.columns[f"F_{a}"] for a in AXES])
+    area = np.column_stack([curves.columns[f"A_{a}"] for a in AXES])
+    sol = wall_response(d, walls, R0, H, kappa)
+    r = np.where(walls, R0 - d, np.inf)
+    R = sol.R
+    S = np.where(sol.active, np.pi * (R[:, None] ** 2 - np.where(sol.active, r, 0.0) ** 2), 0.0)
+    V = truncated_sphere_volume(R, r, sol.active, multiplicity=2) / (4.0 * np.pi * R0**3 / 3.0)
+    strain = engineering_strain(d, walls, R0)
+    index = [i for i in range(3) if walls[i]]
+    rows = []
+    for k in range(len(d)):
+        if not (sol.valid[k] and np.any(area[k, index] > 0)):
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pressure = np.where(area[k] > 0, F[k] / area[k], np.nan)
+        rows.append(
+            AssumptionRow(
+                strain=float(strain[k]),
+                walls=tuple(AXES[i] for i in index),
+                area_fem=tuple(float(area[k, i]) for i in index),
+                area_model=tuple(float(S[k, i]) for i in index),
+                pressure_fem=tuple(float(pressure[i]) for i in index),
+                hardness=float(H),
+                radius_fem=float(curves.columns["free_radius"][k]),
+                radius_spread_fem=float(curves.columns["free_radius_spread"][k]),
+                radius_model=float(R[k]),
+                volume_fem=float(curves.columns["volume_ratio"][k]),
+                volume_model=float(V[k]),
+            )
+        )
+    return rows
+
+
+def _ratio(a: float, b: float) -> str:
+    return f"{a / b:.3f}" if b > 0 and np.isfinite(a) else "-"
+
+
+def assumptions_markdown(title: str, rows: list[AssumptionRow]) -> str:
+    """A table: per strain and wall, A/S and (F/A)/H; per strain R, spread and V."""
+    if not rows:
+        return f"#### {title}\n\nNo state with contact inside the model's range.\n"
+    walls = rows[0].walls
+    head = (
+        "| strain | "
+        + " | ".join(f"A_{a} / S_{a}" for a in walls)
+        + " | "
+        + " | ".join(f"(F/A)_{a} / H" for a in walls)
+        + " | R FEM / model | spread / R | V/V0 FEM | V/V0 model |\n"
+    )
+    lines = [f"#### {title}\n", head, "|" + "---|" * (2 * len(walls) + 5) + "\n"]
+    for row in rows:
+        cells = [f"{row.strain:.3f}"]
+        cells += [_ratio(a, s) for a, s in zip(row.area_fem, row.area_model)]
+        cells += [_ratio(p, row.hardness) for p in row.pressure_fem]
+        cells += [
+            _ratio(row.radius_fem, row.radius_model),
+            _ratio(row.radius_spread_fem, row.radius_fem),
+            f"{row.volume_fem:.4f}",
+            f"{row.volume_model:.4f}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |\n")
+    return "".join(lines)
