@@ -22,7 +22,6 @@ AREA_FACTOR, RADIUS_FACTOR, VOLUME_SHIFT = 0.8, 1.01, -0.002
 def _write_run(folder, rates, strains):
     """scene.toml + curves.csv: A = 0.8 S, F = H S (the model force), R = 1.01 R_model."""
     folder.mkdir()
-    walls = [a for a, v in zip("xyz", rates) if v > 0]
     (folder / "scene.toml").write_text(
         f"[material]\nyield_stress = 100.0\npoisson = {NU}\n"
         f"[loading]\nrates = {list(rates)}\nfinal_strain = 0.2\nsteps = 10\n"
@@ -52,7 +51,7 @@ def test_ratios_are_the_known_factors(tmp_path, rates):
     expected = _write_run(tmp_path / "run", rates, strains)
     rows = assumption_rows(tmp_path / "run", [True] * 3, R0, H, KAPPA)
     assert [row.strain for row in rows] == pytest.approx(strains[1:])  # no contact at 0
-    for row, (s, S, R, V) in zip(rows, expected[1:]):
+    for row, (_, S, R, V) in zip(rows, expected[1:], strict=True):
         assert row.area_model == pytest.approx(tuple(S), rel=1e-6)
         assert np.array(row.area_fem) / np.array(row.area_model) == pytest.approx(AREA_FACTOR)
         # F = H S spread over A = 0.8 S: the FEM pressure is H / 0.8

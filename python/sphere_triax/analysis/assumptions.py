@@ -122,7 +122,7 @@ def assumptions_markdown(title: str, rows: list[AssumptionRow]) -> str:
     lines = [f"#### {title}\n", head, "|" + "---|" * (2 * len(walls) + 5) + "\n"]
     for row in rows:
         cells = [f"{row.strain:.3f}"]
-        cells += [_ratio(a, s) for a, s in zip(row.area_fem, row.area_model)]
+        cells += [_ratio(a, s) for a, s in zip(row.area_fem, row.area_model, strict=True)]
         cells += [_ratio(p, row.hardness) for p in row.pressure_fem]
         cells += [
             _ratio(row.radius_fem, row.radius_model),
