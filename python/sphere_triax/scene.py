@@ -24,6 +24,10 @@ class SceneError(ValueError):
     """A user error in a scene: the message is one line naming the key and the problem."""
 
 
+#: Most sub-increments the compiled return map unrolls (validated with the solver keys).
+MAX_CONSTITUTIVE_SUBSTEPS = 6
+
+
 @dataclass(frozen=True)
 class Particle:
     """The undeformed sphere."""
@@ -412,8 +416,13 @@ def _validate(scene: Scene) -> None:
         _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
     if not 0 < s.max_strain_increment <= 1:
         _fail("solver.max_strain_increment", f"must be in (0, 1], got {s.max_strain_increment}")
-    if not 1 <= s.constitutive_substeps <= 16:
-        _fail("solver.constitutive_substeps", f"must be in [1, 16], got {s.constitutive_substeps}")
+    # the sub-increments are unrolled in the UFL form: at 8, UFL's recursion overflows while
+    # compiling (degree 2); 6 compiles (about 40 s extra, once, then cached)
+    if not 1 <= s.constitutive_substeps <= MAX_CONSTITUTIVE_SUBSTEPS:
+        _fail(
+            "solver.constitutive_substeps",
+            f"must be in [1, {MAX_CONSTITUTIVE_SUBSTEPS}], got {s.constitutive_substeps}",
+        )
     if s.max_cutbacks < 0:
         _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
     if o.field_interval < 0:
