@@ -1,4 +1,10 @@
-"""The elastoplastic particle: consistent tangent, isochoric flow, volume and equilibrium."""
+"""The elastoplastic particle: consistent tangent, isochoric flow, the reported forces.
+
+Isochoric flow is det G = 1 here, and the return map itself is checked against an
+independent numpy integration on non-proportional paths with J != 1 (test_material.py,
+test_substepping.py). A former check that the volume change follows from the pressure
+field was dropped: in the decoupled law the pressure depends on J alone, so it held for
+any displacement and any plastic metric."""
 
 from __future__ import annotations
 
@@ -70,33 +76,15 @@ def test_plastic_flow_keeps_det_be_one(triaxial_plastic):
     assert p.comm.allreduce(error, op=MPI.MAX) < 1e-12
 
 
-def test_volume_change_is_what_the_pressure_predicts(triaxial_plastic):
-    """Plastic flow is isochoric, so the whole volume change is elastic: from the pressure
-    field p = -tr(tau)/(3J) the volumetric law p = -kappa/2 (J^2 - 1)/J gives pointwise
-    J(p) = -p/kappa + sqrt(1 + (p/kappa)^2), and int (J(p) - 1) dV must equal the volume
-    change of the deformed mesh int (det F - 1) dV. Both use the same quadrature, so the
-    only difference is round-off in p: tolerance 1e-8 of the volume change."""
-    p, _ = triaxial_plastic
-    kappa = p.material_bulk_modulus
-    J = ufl.det(p.F)
-    pressure = -ufl.tr(p.kirchhoff) / (3.0 * J)
-    J_of_p = -pressure / kappa + ufl.sqrt(1.0 + (pressure / kappa) ** 2)
-
-    def total(expr):
-        return p.comm.allreduce(fem.assemble_scalar(fem.form(expr * p.dx)), op=MPI.SUM)
-
-    dV_mesh, dV_pressure = total(J - 1.0), total(J_of_p - 1.0)
-    assert dV_mesh < 0
-    assert abs(dV_pressure - dV_mesh) <= 1e-8 * abs(dV_mesh)
-
-
 def test_mean_stress_equals_wall_virial(triaxial_plastic):
-    """Equilibrium tested with v = x (it satisfies the symmetry conditions and lies in the
-    P2 space on the P2 geometry) gives, exactly at the discrete level,
-    int tr(tau) dV = -sum_i int k g_i x_i dA: the particle's mean stress equals the virial of
-    the contact tractions (paper Eq. 4). Tolerance: Newton's (1e-9 relative). With the
-    contact points at x_i = w_i + g_i, the virial of the reported forces, sum of F_i w_i over
-    the six contacts, is short by int k g^2 dA ~ (g / w) F w: 1e-3 covers g / w = 1e-4."""
+    """The reported wall forces against the stress inside the particle (paper Eq. 4). Its
+    first half, int tr(tau) dV = -sum_i int k g_i x_i dA (equilibrium tested with v = x,
+    which satisfies the symmetry conditions and lies in the P2 space), holds for any
+    converged solution of any law: it checks Newton's convergence, not the material. The
+    second half is what can fail: the virial of the *reported* forces (octant x 4, two
+    contacts per axis, at the wall positions w_i), sum F_i w_i, must equal the octant's
+    8 int tr(tau) dV, short only by int k g^2 dA ~ (g / w) F w: 1e-3 covers g / w = 1e-4.
+    A wrong octant factor, a force on the wrong wall or a sign error turns it red."""
     p, outcome = triaxial_plastic
     comm = p.comm
     x = ufl.SpatialCoordinate(p.octant.mesh) + p.u

@@ -45,12 +45,30 @@ def arrays(outcome):
     )
 
 
-def assert_finite_and_capped(outcome, problem):
-    _, F, rec = arrays(outcome)
-    assert np.all(np.isfinite(F))
+#: Newton iterations and load sub-steps each case took on 2026-12-13 (DOLFINx 0.11, these
+#: tests, totals over the run); a case may cost 25 % more, so that a Newton or
+#: step-control change costing a quarter more turns it red. case07: penalty x0.01 / x100.
+BUDGETS = {
+    "case01": (206, 30),
+    "case02": (20, 3),
+    "case03": (167, 26),
+    "case04": (81, 18),
+    "case05": (146, 39),
+    "case06": (125, 20),
+    "case07_x0.01": (29, 6),
+    "case07_x100": (102, 9),
+    "case10": (113, 20),
+}
+
+
+def assert_within_budget(case, outcome, problem):
+    """Cost at most BUDGETS[case] + 25 % (iterations, sub-steps), and a finite final
+    displacement on every rank (the state the run ended on, not only the recorded ones)."""
+    its = sum(r.newton_iterations for r in outcome.records)
+    substeps = sum(r.substeps for r in outcome.records)
+    max_its, max_substeps = (int(np.ceil(1.25 * n)) for n in BUDGETS[case])
+    assert its <= max_its and substeps <= max_substeps, (case, its, substeps, BUDGETS[case])
     assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
-    cap = problem.scene.solver.max_newton_iterations
-    assert all(r.newton_iterations <= cap * max(r.substeps + r.cutbacks, 1) for r in rec)
 
 
 DEEP_1_1_1 = dict(rates=[1.0, 1.0, 1.0], final_strain=0.26, steps=13)
@@ -67,7 +85,7 @@ def test_case01_deep_stage4_nu04(deep_triaxial_nu04):
     (slope at the end > 10 x the slope at strain 0.1), equal forces within 5 %."""
     outcome, problem = deep_triaxial_nu04
     assert outcome.completed, outcome.message
-    assert_finite_and_capped(outcome, problem)
+    assert_within_budget("case01", outcome, problem)
     e, F, _ = arrays(outcome)
     assert np.all(np.diff(F, axis=0) > 0)
     slope = np.diff(F[:, 0]) / np.diff(e)
@@ -89,7 +107,7 @@ def test_case02_near_incompressible_elastic():
         )
     )
     assert outcome.completed, outcome.message
-    assert_finite_and_capped(outcome, problem)
+    assert_within_budget("case02", outcome, problem)
     _, F, rec = arrays(outcome)
     assert all(r.cutbacks == 0 for r in rec)
     assert np.all((F.max(axis=1) - F.min(axis=1))[1:] < 0.05 * F[1:].mean(axis=1))
@@ -101,7 +119,7 @@ def test_case03_high_yield_stress_transition():
     coalescence, finite, monotone force, coalescence detected."""
     outcome, problem = simulate(scene(material={"yield_stress": 200.0}, **DEEP_1_1_1))
     assert outcome.completed, outcome.message
-    assert_finite_and_capped(outcome, problem)
+    assert_within_budget("case03", outcome, problem)
     _, F, rec = arrays(outcome)
     assert np.all(np.diff(F, axis=0) > 0)
     assert any(any(r.coalesced.values()) for r in rec)
@@ -128,7 +146,7 @@ def test_case04_single_step_to_strain_01():
     single, p1 = simulate(one)
     ten, _ = simulate(scene(**uni, final_strain=0.1, steps=10))
     assert single.completed, single.message
-    assert_finite_and_capped(single, p1)
+    assert_within_budget("case04", single, p1)
     last = single.records[-1]
     assert last.cutbacks > 0 and last.substeps >= 10
     f1, f10 = last.force[2], ten.records[-1].force[2]
@@ -147,7 +165,7 @@ def test_case05_unload_reload():
     mono = simulate(scene(**uni, final_strain=0.12))
     out, problem = path
     assert out.completed, out.message
-    assert_finite_and_capped(out, problem)
+    assert_within_budget("case05", out, problem)
     strain = np.array([r.displacement[2] for r in out.records]) / 0.5
     F = np.array([r.force[2] for r in out.records])
     pvf = np.array([r.plastic_volume_fraction for r in out.records])
@@ -167,7 +185,7 @@ def test_case06_fixed_wall_touched_by_bulging():
     (48 % at strain 0.2 seen; asserted > 25 %)."""
     outcome, problem = simulate(scene(rates=[1.0, 1.0, 0.0], final_strain=0.2, steps=10))
     assert outcome.completed, outcome.message
-    assert_finite_and_capped(outcome, problem)
+    assert_within_budget("case06", outcome, problem)
     _, F, _ = arrays(outcome)
     assert F[1, 2] < 0.01 * F[1, 0]
     assert np.all(np.diff(F[1:, 2]) > 0)
@@ -201,7 +219,7 @@ def test_case07_penalty_scaling(factor):
         )
     (base, _), (other, po) = runs["base"], runs["other"]
     assert other.completed, other.message
-    assert_finite_and_capped(other, po)
+    assert_within_budget(f"case07_x{factor:g}", other, po)
     g0, g1 = base.records[-1].mean_penetration, other.records[-1].mean_penetration
     lo, hi = sorted((0.5 / factor, factor**-0.5))
     assert lo <= g1 / g0 <= hi, (g0, g1)
@@ -224,13 +242,22 @@ def test_case08_contact_impingement(deep_triaxial_nu04):
 
 
 def test_case09_undeformed_first_newton_step_is_finite():
-    """At u = 0 the trial deviator is 0: residual and tangent must be finite (no 0/0)."""
+    """At u = 0 the trial deviator is 0. The return map normalises it (s / |s|) only where
+    the trial state yields, which needs |s| >= sqrt(2/3) sy > 0, so no 0/0 can arise from
+    it (removing material.py's 1e-12 mu regularisation leaves this test green: it is
+    defensive). What the test guards: the residual, tangent, yield indicator and plastic
+    increment of the undeformed state, and the first Newton step from it, are finite:
+    a flow direction computed outside the yield condition would make them NaN."""
     sc = scene(rates=[1.0, 1.0, 1.0], final_strain=0.01, steps=1)
     p = ParticleProblem(sc, build_octant(sc))
     b = fem.assemble_vector(p.residual)
     A = fem.assemble_matrix(p.jacobian)
     assert on_every_rank(np.all(np.isfinite(b.array)) and np.allclose(b.array, 0.0))
     assert on_every_rank(np.all(np.isfinite(A.data)))
+    G = p.history["plastic_metric"]
+    for expr in (p.material.yielding(p.F, G), p.material.plastic_strain_increment(p.F, G)):
+        total = p.comm.allreduce(fem.assemble_scalar(fem.form(expr * p.dx)), op=MPI.SUM)
+        assert total == 0.0  # finite, and nothing yields at rest
     p.set_time(0.01 * 0.5)
     result = p.solve()
     assert result.converged and np.all(np.isfinite(result.residual_norms))
@@ -241,7 +268,7 @@ def test_case10_asymmetric_2_1_05():
     rates (F_x > F_y > F_z) once all contacts are established."""
     outcome, problem = simulate(scene(rates=[2.0, 1.0, 0.5], final_strain=0.2, steps=10))
     assert outcome.completed, outcome.message
-    assert_finite_and_capped(outcome, problem)
+    assert_within_budget("case10", outcome, problem)
     _, F, _ = arrays(outcome)
     assert np.all(F[2:, 0] > F[2:, 1]) and np.all(F[2:, 1] > F[2:, 2])
 
