@@ -20,7 +20,8 @@ Presets trade accuracy for time (see benchmarks/results/):
 
 - ``ci``: 0.12 mm elements, strain steps of 0.02 (minutes on 2 cores; the regression test)
 - ``reference``: 0.08 mm elements, strain steps of 0.01 (formerly ``medium``)
-- ``paper``: 0.05 mm elements, strain steps of 0.01 (the reported Table 1)
+- ``paper``: 0.05 mm elements, strain steps of 0.01 with Richardson from 0.02 (the reported
+  Table 1)
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ class Preset:
 PRESETS = {
     "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True),
     "reference": Preset(mesh_size=0.08, strain_step=0.01),  # formerly "medium"
-    "paper": Preset(mesh_size=0.05, strain_step=0.01),
+    "paper": Preset(mesh_size=0.05, strain_step=0.01, richardson=True),
 }
 
 
