@@ -31,7 +31,13 @@ from sphere_triax.scene import AXES
 from .hardness_fit import load_curves
 from .truncated_sphere import engineering_strain, truncated_sphere_volume, wall_response
 
-__all__ = ["AssumptionRow", "assumption_rows", "assumptions_markdown", "has_assumption_columns"]
+__all__ = [
+    "AssumptionRow",
+    "assumption_rows",
+    "assumptions_markdown",
+    "has_assumption_columns",
+    "plot_assumptions",
+]
 
 #: Curves columns the comparison needs (runs made before they existed lack them).
 COLUMNS = ("A_x", "A_y", "A_z", "free_radius", "free_radius_spread", "volume_ratio")
@@ -132,3 +138,70 @@ def assumptions_markdown(title: str, rows: list[AssumptionRow]) -> str:
         ]
         lines.append("| " + " | ".join(cells) + " |\n")
     return "".join(lines)
+
+
+def plot_assumptions(title: str, rows_by_run: dict[str, list[AssumptionRow]], out_png) -> Path:
+    """One figure per material: A/S, (F/A)/H (wall means, with the walls' range as a band),
+    R FEM / model and V/V0 (FEM symbols, model lines) against the strain."""
+    import os
+    import tempfile
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from sphere_triax.files import umask_mode
+
+    fig = Figure(figsize=(9.0, 6.4))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2, sharex=True)
+    for k, (name, rows) in enumerate(rows_by_run.items()):
+        if not rows:
+            continue
+        col = f"C{k % 10}"
+        e = np.array([r.strain for r in rows])
+        for ax, values in (
+            (axes[0, 0], [np.array(r.area_fem) / np.array(r.area_model) for r in rows]),
+            (axes[0, 1], [np.array(r.pressure_fem) / r.hardness for r in rows]),
+        ):
+            v = np.array(values)
+            ax.plot(e, np.nanmean(v, axis=1), "o-", color=col, label=name, markersize=4)
+            ax.fill_between(e, np.nanmin(v, axis=1), np.nanmax(v, axis=1), color=col, alpha=0.15)
+        axes[1, 0].errorbar(
+            e,
+            [r.radius_fem / r.radius_model for r in rows],
+            yerr=[r.radius_spread_fem / r.radius_model for r in rows],
+            fmt="o-",
+            color=col,
+            markersize=4,
+            capsize=2,
+        )
+        axes[1, 1].plot(e, [r.volume_fem for r in rows], "o", color=col, markersize=4)
+        axes[1, 1].plot(e, [r.volume_model for r in rows], "-", color=col)
+    for ax, label in (
+        (axes[0, 0], "contact area A (FEM) / S (model)"),
+        (axes[0, 1], "mean pressure F/A (FEM) / H"),
+        (axes[1, 0], "free-surface radius FEM / model (bar: RMS spread)"),
+        (axes[1, 1], "V / V0 (FEM symbols, model lines)"),
+    ):
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in axes[0]:
+        ax.axhline(1.0, color="k", linewidth=0.8)
+    axes[1, 0].axhline(1.0, color="k", linewidth=0.8)
+    for ax in axes[1]:
+        ax.set_xlabel("engineering strain max d_i / R0")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{title}: the model's assumptions, measured (up to impingement)", fontsize=10)
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out_png.parent, prefix=f".{out_png.name}.", suffix=".png")
+    os.fchmod(fd, umask_mode())
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=130)
+        os.replace(tmp, out_png)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out_png
