@@ -1,0 +1,130 @@
+r"""A hardness that follows the contact geometry (issue 10, item 3; beyond the paper).
+
+The constant-H law misses two trends the FEM shows (analysis/assumptions.py and the
+residuals F_FEM / F_model): small contacts are harder than large ones (the ratio falls
+from about 1.25 at a/R = 0.3 to about 0.9 at a/R = 0.6), and a contact flanked by large
+neighbours is harder still (1:1:0.25, slow z wall: up to 1.56), which is the overlap of
+the plastic zones that the paper names as the reason for coalescence. Per contact i,
+
+.. math::
+
+    H_i = H_0 \, (a_i / R)^{-q} \, \bigl(1 + c\,\omega_i^{m}\bigr), \qquad
+    \omega_i = \sum_{j \ne i} (a_j / r_i)^2,
+
+with a_i = sqrt(R^2 - r_i^2) the radius of contact disc i, and r_i its distance from the
+centre: a_j / r_i -> 1 as the disc of a neighbouring wall j reaches the plane of wall i
+(impingement), so omega measures how close the neighbours' plastic zones have come. Four
+parameters (H_0, q, c, m); q = c = 0 is the paper's constant H.
+
+H_i depends on R and R on the H_i (volume consistency, Eqs. 5-8 with per-contact H): a
+fixed point, R from R0, converged when R changes by < 1e-12 R0 (3-5 passes: H enters R
+only through H / kappa ~ 0.02); a state that does not settle in 50 passes is unsolved.
+Units: mm, N, MPa.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .hardness_fit import HardnessFit, Run
+from .truncated_sphere import ContactSolution, solve_contacts
+
+__all__ = ["GeometricFit", "GeometricHardness", "fit_geometric_hardness", "geometric_response"]
+
+_AXES = np.eye(3)
+_MAX_PASSES = 50
+
+
+@dataclass(frozen=True)
+class GeometricHardness:
+    H0: float  # MPa, the hardness of a contact with a = R and no neighbours
+    q: float = 0.0  # size exponent
+    c: float = 0.0  # overlap amplitude
+    m: float = 2.0  # overlap exponent
+
+    def __call__(self, r: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Per-contact hardness for per-axis distances r (..., 3) and radius R (...)."""
+        R = np.asarray(R, float)[..., None]
+        a = np.sqrt(np.maximum(R**2 - r**2, 0.0))
+        finite = np.isfinite(r)
+        a = np.where(finite, a, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            omega = np.zeros_like(a)
+            for i in range(3):
+                for j in range(3):
+                    if i != j:
+                        omega[..., i] += np.where(finite[..., i], (a[..., j] / r[..., i]) ** 2, 0.0)
+            size = np.maximum(a / R, 1e-3) ** (-self.q)
+        return self.H0 * size * (1.0 + self.c * omega**self.m)
+
+
+def geometric_response(
+    d: np.ndarray, walls, R0: float, law: GeometricHardness, kappa: float
+) -> ContactSolution:
+    """The truncated-sphere state with per-contact H_i from ``law`` (pairs of walls, as
+    :func:`~sphere_triax.analysis.truncated_sphere.wall_response`)."""
+    d = np.atleast_2d(np.asarray(d, float))
+    walls = np.broadcast_to(np.asarray(walls, bool), d.shape)
+    r = np.where(walls, R0 - d, np.inf)
+    R = np.full(d.shape[:-1], R0)
+    for _ in range(_MAX_PASSES):
+        sol = solve_contacts(r, R0, law(r, R), kappa, multiplicity=2, normals=_AXES)
+        # a state without a root (beyond the model) keeps its last R and stays unsolved
+        R_new = np.where(np.isfinite(sol.R), sol.R, R)
+        settled = np.abs(R_new - R) <= 1e-12 * R0
+        if np.all(settled):
+            return sol
+        R = R_new
+    # unsettled states (a hardness steep enough to make the fixed point oscillate) are
+    # marked unsolved, like states without a root, rather than reported half-converged
+    return dataclasses.replace(
+        sol,
+        solved=sol.solved & settled,
+        forces=np.where(settled[..., None], sol.forces, np.nan),
+        impingement_free=sol.impingement_free & settled,
+    )
+
+
+@dataclass(frozen=True)
+class GeometricFit:
+    law: GeometricHardness
+    rms: float  # N, over the same (step, wall) points as the constant-H fit
+    rms_constant: float  # N, the constant-H fit's on those points
+    n_points: int
+
+    @property
+    def rms_ratio(self) -> float:
+        return self.rms / self.rms_constant
+
+
+def fit_geometric_hardness(
+    runs: Sequence[Run], R0: float, kappa: float, constant: HardnessFit
+) -> GeometricFit:
+    """Least squares of the four parameters on the constant-H fit's own points (its masks:
+    before the model's impingement, active contacts), so that the two RMS compare alike."""
+    runs = list(runs)
+    masks = [np.asarray(m, bool) for m in constant.masks]
+
+    def residuals(p):
+        law = GeometricHardness(*p)
+        out = []
+        for run, mask in zip(runs, masks, strict=True):
+            F = geometric_response(run.d, run.walls, R0, law, kappa).forces
+            out.append((F - run.F)[mask])
+        res = np.concatenate(out)
+        return np.where(np.isfinite(res), res, 1e3)  # a state without a root: far off
+
+    start = [constant.H, 0.1, 0.05, 2.0]
+    bounds = ([0.0, -3.0, 0.0, 0.5], [20.0 * constant.H, 3.0, 10.0, 8.0])
+    sol = least_squares(residuals, start, bounds=bounds, x_scale=[constant.H, 0.1, 0.05, 1.0])
+    return GeometricFit(
+        law=GeometricHardness(*map(float, sol.x)),
+        rms=float(np.sqrt(np.mean(sol.fun**2))),
+        rms_constant=constant.rms,
+        n_points=int(sol.fun.size),
+    )
