@@ -47,6 +47,7 @@ from typing import Any
 
 from sphere_triax import interrupt
 from sphere_triax.files import atomic_write_text, umask_mode
+from sphere_triax.progress import JobsProgress
 from sphere_triax.run_folder import (
     RunFolderError,
     can_resume,
@@ -397,6 +398,7 @@ def _fresh_entry(job: Job) -> dict:
         "wall_time_s": None,
         "git_sha": None,
         "ranks": None,
+        "world_ranks": None,  # the world ranks of the group that ran the last attempt
         "started": None,
         "ended": None,
         "history": [],
@@ -632,10 +634,12 @@ def _end_everything(world, status: int) -> None:
 
 class Coordinator:
     """World rank 0: the job queue, the manifest (its only writer in an mpirun batch) and
-    the progress lines. ``handle`` is called by rank 0's own group and by the server thread
-    for the other groups; the lock makes it one at a time."""
+    the progress (progress.JobsProgress: a line per job start and end, a bar of the jobs on
+    a terminal). ``handle`` is called by rank 0's own group and by the server thread for
+    the other groups; the lock makes it one at a time. ``label`` starts every line
+    (``batch``, ``study``); ``quiet`` keeps only the summary."""
 
-    def __init__(self, plan: Plan, world):
+    def __init__(self, plan: Plan, world, label: str = "batch", quiet: bool = False):
         from sphere_triax.output import git_sha  # noqa: PLC0415
 
         self.plan = plan
@@ -646,12 +650,14 @@ class Coordinator:
         self.running: dict[int, int] = {}  # job index -> group
         self.results: dict[int, dict] = {}
         self.started = 0
+        self.finished = 0
         self.sha = git_sha()
         self.lock = threading.Lock()
         self.signal = 0  # the SIGINT/SIGTERM that stopped the batch, 0 = none
         # The streams of now: FFCx swaps sys.stdout (for the whole process) while it
         # compiles in the main thread, and the queue thread prints meanwhile.
         self.stdout, self.stderr = sys.stdout, sys.stderr
+        self.progress = JobsProgress(label, len(plan.queue), self.stdout, self.stderr, quiet)
 
     def _write(self, names) -> None:
         try:
@@ -661,9 +667,16 @@ class Coordinator:
             _end_everything(self.world, 1)
 
     def _line(self, text: str) -> None:
-        print(f"batch: {text}", file=self.stdout, flush=True)
+        self.progress.line(text)
+
+    def _show_counts(self) -> None:
+        counts = {"running": len(self.running)}
+        for result in self.results.values():
+            counts[result["status"]] = counts.get(result["status"], 0) + 1
+        self.progress.update(self.finished, counts)
 
     def error(self, text: str) -> None:
+        self.progress.close()
         print(f"sphere-triax: error: {text}", file=self.stderr, flush=True)
 
     def handle(self, group: int, result: dict | None) -> int | None:
@@ -690,10 +703,14 @@ class Coordinator:
             resumed=None,
             git_sha=self.sha,
             ranks=self.plan.ranks_per_job,
+            world_ranks=list(
+                range(group * self.plan.ranks_per_job, (group + 1) * self.plan.ranks_per_job)
+            ),
         )
         self.running[i] = group
         self.started += 1
         self._write([job.name])
+        self._show_counts()
         first = group * self.plan.ranks_per_job
         where = f"rank {first}" if self.plan.ranks_per_job == 1 else f"ranks {first}-"
         where += "" if self.plan.ranks_per_job == 1 else str(first + self.plan.ranks_per_job - 1)
@@ -708,11 +725,14 @@ class Coordinator:
         entry["resumed"] = result["resumed"]
         self.running.pop(i, None)
         self.results[i] = result
+        self.finished += 1
         self.signal = self.signal or result["signal"]
         self._write([job.name])
         resumed = " (resumed from its checkpoint)" if result["resumed"] else ""
         text = f"{job.name}: {result['status']} in {result['wall_time_s']:.1f} s{resumed}"
-        self._line(text + (f": {result['reason']}" if result["reason"] else ""))
+        text += f": {result['reason']}" if result["reason"] else ""
+        self._line(f"{text} ({self.finished} of {len(self.plan.queue)} finished)")
+        self._show_counts()
 
     def summary(self) -> tuple[str, int]:
         entries = [self.entries[j.name] for j in self.plan.batch.jobs]
@@ -838,9 +858,10 @@ def _patient_jit() -> None:
         options["timeout"] = (JIT_WAIT_S, options["timeout"][1])
 
 
-def run(plan: Plan, world) -> int:
+def run(plan: Plan, world, label: str = "batch", quiet: bool = False) -> int:
     """Run the plan's queue on every rank of ``world``; returns the exit status (0: every
-    job of the batch, or of --job, is done)."""
+    job of the batch, or of --job, is done). ``label``, ``quiet``: rank 0's progress
+    (Coordinator)."""
     import logging  # noqa: PLC0415
 
     from sphere_triax import compat  # noqa: F401, PLC0415 (dolfinx_solver before petsc4py)
@@ -853,7 +874,7 @@ def run(plan: Plan, world) -> int:
     sub = world.Split(color, world.rank)
     guard = sub.Dup()  # the group's verdict on a job, apart from the job's own messages
     ctrl = world.Dup()  # the queue's messages
-    coordinator = Coordinator(plan, world) if world.rank == 0 else None
+    coordinator = Coordinator(plan, world, label, quiet) if world.rank == 0 else None
     if coordinator is not None:
         for line in plan.notes:
             coordinator._line(line)
@@ -876,9 +897,11 @@ def run(plan: Plan, world) -> int:
         status = 0
         if coordinator is not None:
             text, status = coordinator.summary()
-            coordinator._line(text)
+            coordinator.progress.summary(text)
         return world.bcast(status, root=0)
     finally:
+        if coordinator is not None:
+            coordinator.progress.close()
         if world.rank == 0:
             release_run_lock(plan.out)
         for c in (ctrl, guard, sub):

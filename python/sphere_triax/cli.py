@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import logging
 import os
 import shlex
 import sys
@@ -112,7 +111,17 @@ def _parser() -> argparse.ArgumentParser:
         "preset", metavar="PRESET|SWEEP.toml", help="ci, reference, paper, or a sweep file"
     )
     study.add_argument("--out", type=Path, required=True)
-    study.add_argument("--quiet", "-q", action="store_true")
+    study.add_argument("--quiet", "-q", action="store_true", help="no per-run lines or bar")
+    study.add_argument("--force", action="store_true", help="run scenes beyond the size limits")
+    preset = study.add_argument_group("presets only (the runs are batch jobs)")
+    preset.add_argument(
+        "--ranks-per-job",
+        type=int,
+        default=1,
+        metavar="R",
+        help="MPI processes per run: mpirun -n N runs N / R at once (default 1)",
+    )
+    preset.add_argument("--retry-failed", action="store_true", help="run the failed runs again")
     sweep = study.add_argument_group("sweep files only")
     sweep.add_argument(
         "--only", nargs="+", metavar="NAME", help="only these points, loadings or point/loading"
@@ -125,7 +134,6 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--dry-run", action="store_true", help="list the runs, done or not, and their estimates"
     )
-    sweep.add_argument("--force", action="store_true", help="run scenes beyond the size limits")
     sweep.add_argument(
         "--no-warm-up",
         action="store_true",
@@ -222,16 +230,13 @@ def _run(args, comm) -> int:
             print(f"sphere-triax: {args.out}: the run already completed; nothing to resume")
         return 0
 
-    from sphere_triax import interrupt
+    from sphere_triax import interrupt, progress
     from sphere_triax.simulation import simulate
 
-    logging.basicConfig(
-        level=logging.WARNING if args.quiet or comm.rank != 0 else logging.INFO,
-        format="%(message)s",
-    )
-    with interrupt.handling():
+    # rank 0: a bar on a terminal (strain, forces, Newton, ETA), else a line per sub-step
+    with interrupt.handling(), progress.run_output(comm.rank, args.quiet) as bar:
         outcome, _ = simulate(
-            scene, args.out, comm, dict(args.petsc_option), resume=mode == "resume"
+            scene, args.out, comm, dict(args.petsc_option), resume=mode == "resume", progress=bar
         )
     if outcome.interrupted:
         if comm.rank == 0:
@@ -292,7 +297,6 @@ def _study(args, comm) -> int:
             "--results": args.results,
             "--np": args.np != 1,
             "--dry-run": args.dry_run,
-            "--force": args.force,
             "--no-warm-up": args.no_warm_up,
         }
         misplaced = [k for k, v in given.items() if v]
@@ -300,6 +304,13 @@ def _study(args, comm) -> int:
             raise UsageError(f"study {args.preset}: {', '.join(misplaced)}: only for a sweep file")
         return _study_preset(args, comm)
     if args.preset.endswith(".toml"):
+        given = {"--ranks-per-job": args.ranks_per_job != 1, "--retry-failed": args.retry_failed}
+        misplaced = [k for k, v in given.items() if v]
+        if misplaced:
+            raise UsageError(
+                f"study {args.preset}: {', '.join(misplaced)}: only for a preset "
+                "(a sweep runs each run as a process of its own: --np)"
+            )
         return _sweep(args, comm)
     raise UsageError(
         f"study {args.preset}: neither a preset ({', '.join(PRESETS)}) nor a .toml sweep file"
@@ -384,42 +395,64 @@ def _sweep(args, comm) -> int:
     return EXIT_FAILURE if progress.failed else 0
 
 
-def _study_preset(args, comm) -> int:
-    from sphere_triax import interrupt
-    from sphere_triax.run_folder import can_resume, check_writable
-    from sphere_triax.simulation import simulate
-    from sphere_triax.study import is_done, study_scenes
+def _has_curves(folder: Path) -> bool:
+    return (folder / "curves.h5").is_file() or (folder / "curves.csv").is_file()
 
-    out = args.out
-    _decide_on_rank0(comm, lambda: check_writable(out))
-    logging.basicConfig(
-        level=logging.WARNING if args.quiet or comm.rank != 0 else logging.INFO,
-        format="%(message)s",
-    )
-    scenes = study_scenes(args.preset)
-    failed = []
-    with interrupt.handling():
-        for name, scene in scenes.items():
-            run_dir = out / name
-            if comm.bcast(is_done(run_dir, scene) if comm.rank == 0 else None, root=0):
-                if comm.rank == 0:
-                    print(f"{name}: already completed")
-                continue
-            resume = comm.bcast(can_resume(run_dir, scene) if comm.rank == 0 else None, root=0)
-            outcome, _ = simulate(scene, run_dir, comm, resume=resume)
-            if comm.rank == 0:
-                print(f"{name}: {outcome.message}", flush=True)
-            if outcome.interrupted:  # the same command continues the study
-                return interrupt.exit_status(outcome.interrupted)
-            if not outcome.completed:
-                failed.append(name)
-    allow = bool(failed)  # the fit says which runs stopped early
-    status = _decide_on_rank0(
-        comm, lambda: _fit([out / n for n in scenes], out / "table1", "first_order", allow)
-    )
-    if failed and comm.rank == 0:
-        print(f"sphere-triax: {len(failed)} runs stopped early: {', '.join(failed)}")
-    return status or (EXIT_FAILURE if failed else 0)
+
+def _study_preset(args, comm) -> int:
+    """The Table 1 matrix as batch jobs (batch.py: one folder per run, DIR/manifest.json,
+    the world split into groups of --ranks-per-job, done runs skipped, interrupted ones
+    resumed), then the fit of every run folder that holds curves."""
+    from mpi4py import MPI
+
+    from sphere_triax import batch
+    from sphere_triax.study import study_scenes
+
+    where = f"study {args.preset}"
+
+    def prepare():
+        ranks = args.ranks_per_job
+        if ranks < 1:
+            raise UsageError(f"{where}: --ranks-per-job {ranks}: must be >= 1")
+        if comm.size % ranks:
+            raise UsageError(
+                f"{where}: --ranks-per-job {ranks} does not divide the {comm.size} MPI "
+                f"processes: start a multiple of {ranks} (mpirun -n {ranks}, ...)"
+            )
+        jobs = batch.batch_of_scenes(study_scenes(args.preset), ranks)
+        try:
+            return batch.plan_batch(
+                jobs,
+                args.out,
+                comm.size,
+                where=where,
+                retry_failed=args.retry_failed,
+                force=args.force,
+                thread_multiple=MPI.Query_thread() == MPI.THREAD_MULTIPLE,
+            )
+        except batch.BatchError as e:
+            raise UsageError(str(e)) from None
+
+    plan = _decide_on_rank0(comm, prepare)
+    status = batch.run(plan, comm, label="study", quiet=args.quiet)
+    if status not in (0, EXIT_FAILURE):  # interrupted: the same command continues
+        return status
+
+    def fit():
+        entries = batch.read_manifest(plan.out)
+        names = [job.name for job in plan.batch.jobs]
+        unfinished = [n for n in names if entries[n]["status"] != "done"]
+        folders = [plan.out / n for n in names if _has_curves(plan.out / n)]
+        if unfinished:
+            print(f"study: {len(unfinished)} runs did not complete: {', '.join(unfinished)}")
+        if not folders:
+            print("study: no run holds curves: nothing to fit")
+            return EXIT_FAILURE
+        # the fit says which runs are incomplete (fitted up to their last converged step)
+        return _fit(folders, plan.out / "table1", "first_order", bool(unfinished))
+
+    fitted = _decide_on_rank0(comm, fit)
+    return fitted or status
 
 
 def _batch(args, comm) -> int:

@@ -25,6 +25,7 @@ def simulate(
     comm: MPI.Comm = MPI.COMM_WORLD,
     extra_options: dict[str, str] | None = None,
     resume: bool = False,
+    progress=None,
 ) -> tuple[RunOutcome, ParticleProblem]:
     """Run ``scene``; with ``out_dir`` write its result folder as the steps converge.
 
@@ -41,12 +42,18 @@ def simulate(
     that run them at the same time (the fine run on the half holding rank 0), so on 2 cores
     the pair costs about the wall time of its fine run alone. A resumed Richardson run runs
     its coarse companion again from the start (it writes nothing, so it has no checkpoint)
-    and its fine run from the checkpoint."""
+    and its fine run from the checkpoint.
+
+    ``progress`` (a progress.RunBar, on the process that shows it; None elsewhere) follows
+    each run: the fine run of a Richardson pair, and before it its coarse run when the two
+    follow each other."""
     if not scene.solver.richardson:
-        return _simulate(scene, out_dir, comm, extra_options, resume=resume)
+        return _simulate(scene, out_dir, comm, extra_options, resume=resume, progress=progress)
     if comm.size == 1:
         log.info("Richardson: the run at twice the sub-step first")
-        coarse, problem = _simulate(scene, None, comm, extra_options, refine=1, coarsen=2)
+        coarse, problem = _simulate(
+            scene, None, comm, extra_options, refine=1, coarsen=2, progress=progress, label="2h"
+        )
         if coarse.interrupted:
             coarse.message = (
                 f"interrupted by {interrupt.name(coarse.interrupted)} during the Richardson "
@@ -62,6 +69,8 @@ def simulate(
             coarsen=2,
             companion=lambda: coarse,
             resume=resume,
+            progress=progress,
+            label="h",
         )
     fine_size = (comm.size + 1) // 2
     coarse_root = fine_size  # world rank of the coarse half's first process
@@ -77,6 +86,8 @@ def simulate(
             coarsen=2,
             companion=lambda: comm.bcast(None, root=coarse_root),
             resume=resume,
+            progress=progress,
+            label="h (2h beside it)",
         )
     else:
         coarse, problem = _simulate(scene, None, half, extra_options, refine=1, coarsen=2)
@@ -98,12 +109,21 @@ def _attach_estimates(records, coarse: RunOutcome) -> None:
 
 
 def _simulate(
-    scene, out_dir, comm, extra_options, refine=1, coarsen=1, companion=None, resume=False
+    scene,
+    out_dir,
+    comm,
+    extra_options,
+    refine=1,
+    coarsen=1,
+    companion=None,
+    resume=False,
+    progress=None,
+    label="run",
 ):
     """One run. ``refine``/``coarsen`` scale its sub-steps (see run_loading); ``companion``
     returns the coarse run of a Richardson pair, called once this run's steps are done,
     before the result folder is finished (the running curves lack the estimates).
-    ``resume``: from the checkpoint in ``out_dir``."""
+    ``resume``: from the checkpoint in ``out_dir``. ``progress``/``label``: its bar."""
     t0 = time.perf_counter()
     octant = build_octant(scene, comm)
     problem = ParticleProblem(scene, octant, extra_options)
@@ -129,8 +149,14 @@ def _simulate(
             restart.mpi_size,
         )
     writer = RunWriter(out_dir, scene, problem, comm, restart) if out_dir is not None else None
+    if progress is not None:
+        progress.begin(scene, label, 0.0 if restart is None else restart.loading.time)
+        if restart is not None:
+            progress.record(restart.records[-1])
 
     def on_record(record, outcome, loading):
+        if progress is not None:
+            progress.record(record)
         if writer is None:
             return
         writer.write_fields(record.step, record.time)
@@ -143,6 +169,7 @@ def _simulate(
         refine=refine,
         coarsen=coarsen,
         resume=None if restart is None else (restart.loading, restart.records),
+        on_substep=None if progress is None else progress.substep,
     )
     if companion is not None:  # collective with the coarse half: called even if interrupted
         outcome.companion = companion()
@@ -153,5 +180,7 @@ def _simulate(
         if not outcome.interrupted:  # shut down quickly: the fields of the last record are
             writer.write_fields(last.step, last.time, last=True)  # not worth a SIGKILL
         writer.finish(outcome, time.perf_counter() - t0)
+    if progress is not None:
+        progress.close()
     log.info("%s (%.1f s)", outcome.message, time.perf_counter() - t0)
     return outcome, problem

@@ -23,9 +23,12 @@ import numpy as np
 
 from sphere_triax import interrupt
 from sphere_triax.plastic_zones import PlasticZones
+from sphere_triax.progress import STEP_LOGGER
 from sphere_triax.solver import ParticleProblem, ProblemState
 
-log = logging.getLogger("sphere_triax")
+#: One line per sub-step (converged or cut back): plain progress, replaced by a bar on a
+#: terminal (progress.py).
+step_log = logging.getLogger(STEP_LOGGER)
 
 GROWTH = 2.0  # back towards the nominal sub-step after a converged one
 
@@ -115,6 +118,7 @@ def run_loading(
     refine: int = 1,
     coarsen: int = 1,
     resume: tuple[LoadingState, list[StepRecord]] | None = None,
+    on_substep: Callable[[int, float, float, int], None] | None = None,
 ) -> RunOutcome:
     """Drive the walls through the scene's reported strains; returns every converged record.
 
@@ -122,9 +126,11 @@ def run_loading(
     equal sub-steps, so the runs (refine, coarsen) = (2, 2) and (1, 2) are a pair whose
     first halves every sub-step of the second exactly (what Richardson extrapolation
     needs); (1, 1) is a plain run. ``on_record`` gets each record with the state the
-    stepping goes on from. ``resume`` = (state, records so far) continues a run whose
-    fields the problem already holds (a restored checkpoint) exactly where it was. A
-    signal (interrupt.py) stops the run at its last converged state, on every rank."""
+    stepping goes on from; ``on_substep(step, time, strain, newton_iterations)`` each
+    converged sub-step (progress.RunBar.substep; not collective). ``resume`` = (state,
+    records so far) continues a run whose fields the problem already holds (a restored
+    checkpoint) exactly where it was. A signal (interrupt.py) stops the run at its last
+    converged state, on every rank."""
     scene = problem.scene
     comm = problem.comm
     report = scene.report_times()
@@ -203,20 +209,22 @@ def run_loading(
                 t += dt_try
                 its_total += result.iterations
                 substeps += 1
-                log.info(
+                step_log.info(
                     "step %d strain %.6f: converged (reason %d) in %d Newton iterations",
                     k,
                     strain_try,
                     result.reason,
                     result.iterations,
                 )
+                if on_substep is not None:
+                    on_substep(k, t, strain_try, result.iterations)
                 dt = dt_try if result.iterations > hard else min(GROWTH * dt_try, nominal)
                 continue
             problem.restore(state)
             if result.interrupted:  # the signal stopped Newton: not a failed step
                 return interrupted(k, result.interrupted)
             cutbacks += 1
-            log.info(
+            step_log.info(
                 "step %d strain %.6f: diverged (reason %d) after %d iterations; cutback %d",
                 k,
                 strain_try,

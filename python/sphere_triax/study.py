@@ -10,11 +10,12 @@ H = 1.8 sy, close to every fitted H) reaches contact impingement: the fit uses n
 beyond it, and deep in stage 4 the FE solve gets slow (sy = 200, nu = 0.4, 1:1:1 at 0.08 mm
 crawled for > 20 min past strain 0.2). ``MAX_FINAL_STRAIN`` only bounds the search: every
 Table 1 loading impinges below it (1:0.5:0.5, the latest, at 0.27-0.28), so every run covers
-its whole fitted range. A study
-folder holds one run folder per (material, loading); a run whose ``run.json`` says
-``completed`` for the same scene is not run again, and one that was killed or interrupted
-continues from its checkpoint, so a crashed or interrupted study is resumed by running the
-same command.
+its whole fitted range. The runs are the jobs of a batch (batch.py, from
+``sphere-triax study PRESET``): a study folder holds one run folder per (material, loading)
+and ``manifest.json``; under ``mpirun -n N`` the runs go N / ranks_per_job at a time; a run
+whose ``run.json`` says ``completed`` for the same scene is not run again, and one that was
+killed or interrupted continues from its checkpoint, so a crashed or interrupted study is
+resumed by running the same command.
 
 Presets trade accuracy for time (see benchmarks/results/):
 
@@ -76,12 +77,12 @@ def run_name(yield_stress: float, poisson: float, rates) -> str:
     return f"sy{yield_stress:g}_nu{poisson:g}_{loading_name(rates).replace(':', '-')}"
 
 
-def study_scenes(preset: str, materials=MATERIALS, loadings=LOADINGS) -> dict[str, Scene]:
-    """Scenes of the matrix, keyed by run folder name."""
+def study_scenes(preset: str, materials=None, loadings=None) -> dict[str, Scene]:
+    """Scenes of the matrix, keyed by run folder name (default: MATERIALS x LOADINGS)."""
     p = PRESETS[preset]
     out = {}
-    for sy, nu in materials:
-        for rates in loadings:
+    for sy, nu in MATERIALS if materials is None else materials:
+        for rates in LOADINGS if loadings is None else loadings:
             end = final_strain(rates, sy, nu, p.strain_step)
             steps = round(end / p.strain_step)
             out[run_name(sy, nu, rates)] = scene_from_dict(
