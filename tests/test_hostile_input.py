@@ -219,6 +219,25 @@ CASES = [
     ("fit-not-run", {}, [*FIT, "a_folder"], ("a_folder", "no scene.toml")),
     ("fit-elastic", {}, [*FIT, "elastic"], ("elastic", "yield_stress")),
     ("fit-no-runs", {}, ["fit", "--out", "table"], ("required",)),
+    (
+        "study-ranks-not-dividing",  # 1 and 2 processes alike (the suite runs at both)
+        {},
+        ["study", "ci", "--out", "out", "--ranks-per-job", "3"],
+        ("study ci: --ranks-per-job 3 does not divide", "mpirun -n 3"),
+    ),
+    (
+        "study-ranks-0",
+        {},
+        ["study", "ci", "--out", "out", "--ranks-per-job", "0"],
+        ("--ranks-per-job 0", ">= 1"),
+    ),
+    (
+        "study-retry-on-a-sweep",
+        {"sweep.toml": "base = 'ok.toml'\n"},
+        ["study", "sweep.toml", "--out", "out", "--retry-failed"],
+        ("--retry-failed", "only for a preset"),
+    ),
+    ("study-out-is-file", {}, ["study", "ci", "--out", "afile"], ("afile", "not a folder")),
 ]
 
 

@@ -444,7 +444,8 @@ def _study_preset(args, comm) -> int:
         unfinished = [n for n in names if entries[n]["status"] != "done"]
         folders = [plan.out / n for n in names if _has_curves(plan.out / n)]
         if unfinished:
-            print(f"study: {len(unfinished)} runs did not complete: {', '.join(unfinished)}")
+            runs = f"{len(unfinished)} run" + ("s" if len(unfinished) > 1 else "")
+            print(f"study: {runs} did not complete: {', '.join(unfinished)}")
         if not folders:
             print("study: no run holds curves: nothing to fit")
             return EXIT_FAILURE
