@@ -18,13 +18,14 @@ ENV DEBIAN_FRONTEND=noninteractive \
     OMPI_MCA_btl=self,sm \
     OMPI_MCA_rmaps_base_oversubscribe=1
 
+# python3-tqdm: the progress bars, a dependency of the package (pip below runs with --no-deps).
 # libopenblas0-serial: without it (--no-install-recommends) LAPACK/BLAS is Debian's reference
 # implementation and MUMPS factorises about 2x slower. python3-venv: a venv over the system's
 # site-packages, so that the console script sits beside the interpreter (the tests look there).
 RUN apt-get update \
     && apt-get install -y --no-install-recommends \
         python3-dolfinx-real python3-gmsh python3-h5py python3-scipy python3-matplotlib \
-        python3-pytest python3-setuptools python3-venv libopenblas0-serial \
+        python3-tqdm python3-pytest python3-setuptools python3-venv libopenblas0-serial \
     && rm -rf /var/lib/apt/lists/*
 
 # The form cache (FFCx/DOLFINx JIT modules in $XDG_CACHE_HOME/fenics): mount a volume on

@@ -19,7 +19,9 @@ none) and runs the pending ones; the failed ones only with ``--retry-failed``.
 ``DIR/batch.lock`` (POSIX record locks) keeps two batches, or a batch and SLURM tasks, from
 running the same jobs at once, so a job found ``running`` in the manifest is known to have
 been killed (SIGKILL). DOLFINx is imported only to run jobs: reading, checking and planning
-a batch is pure Python.
+a batch is pure Python. ``study PRESET`` runs the Table 1 matrix the same way
+(:func:`batch_of_scenes`: jobs made in Python). World rank 0 reports the jobs
+(progress.JobsProgress): a line per start and end, and a bar on a terminal.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
     sphere-triax run SCENE.toml --out DIR       simulate one scene
     sphere-triax check SCENE.toml               validate a scene, print it resolved + estimate
     sphere-triax fit RUN_DIR... --out DIR       hardness fits, Table 1, Fig. 3, DEM parameters
-    sphere-triax study PRESET --out DIR         the Table 1 matrix (resumable), then fit
+    sphere-triax study PRESET --out DIR         the Table 1 matrix as batch jobs, then fit
     sphere-triax study SWEEP.toml --out DIR     a sweep: the accuracy-vs-time front (resumable)
     sphere-triax batch BATCH.toml --out DIR     a matrix of scenes: MPI groups or SLURM array
 
