@@ -63,7 +63,7 @@ def petsc_options(scene: Scene, extra: dict[str, str] | None = None) -> dict[str
         "snes_stol": "0",  # no 'converged' on a tiny line-search step
         # At an elastic/plastic kink the l2 secant drives lambda towards 0 for a dozen
         # iterations (uniaxial first yield: 22 its); below 1e-3 PETSc falls back to a fixed
-        # step, which escapes the kink (same substep: 8 its; benchmarks/results/newton.md).
+        # step, which escapes the kink (same sub-step: 9 its; benchmarks/results/newton.md).
         "snes_linesearch_minlambda": "1e-3",
         "snes_max_it": str(s.max_newton_iterations),
         "snes_divergence_tolerance": "-1",
