@@ -96,6 +96,42 @@ def study_scenes(preset: str, materials=MATERIALS, loadings=LOADINGS) -> dict[st
     return out
 
 
+#: The paper's unconfined uniaxial loading (Fig. 2a): the z wall pair alone, at rate 1. Not in
+#: LOADINGS; :func:`uniaxial_scenes` adds it to a study (Table 1's RMS with or without it).
+UNIAXIAL_RATES = (0.0, 0.0, 1.0)
+UNIAXIAL_WALLS = ("z",)
+
+
+def uniaxial_scenes(
+    preset: str, materials=MATERIALS, final_strain: float = MAX_FINAL_STRAIN
+) -> dict[str, Scene]:
+    """Uniaxial scenes at a preset, keyed by run folder name (``..._0-0-1_uniaxial``).
+
+    One wall pair has no impingement in the model, so the whole run is in the fitted range;
+    it ends at ``final_strain`` (default the triaxial runs' bound). Merge with
+    :func:`study_scenes` to include them: ``{**study_scenes(p), **uniaxial_scenes(p)}``.
+    """
+    p = PRESETS[preset]
+    steps = round(final_strain / p.strain_step)
+    return {
+        run_name(sy, nu, UNIAXIAL_RATES) + "_uniaxial": scene_from_dict(
+            {
+                "material": {"yield_stress": sy, "poisson": nu},
+                "loading": {
+                    "rates": list(UNIAXIAL_RATES),
+                    "walls": list(UNIAXIAL_WALLS),
+                    "final_strain": steps * p.strain_step,
+                    "steps": steps,
+                },
+                "mesh": {"size": p.mesh_size, "pole_size": p.mesh_size},
+                "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
+                "output": {"field_interval": p.field_interval},
+            }
+        )
+        for sy, nu in materials
+    }
+
+
 def is_done(run_dir: Path, scene: Scene) -> bool:
     """A completed run of the same scene (resume after a crash runs only what is missing)."""
     try:

@@ -9,6 +9,7 @@ from pathlib import Path
 from sphere_triax.files import atomic_write_text
 
 from .fits import FIT_RANGE_NOTE, Table1Result
+from .past_impingement import extended_law_text
 from .report import jsonable, variant_dict
 
 __all__ = ["dem_law_text", "write_dem_parameters"]
@@ -60,6 +61,42 @@ def dem_law_text(consistency: str = "first_order") -> str:
     return base
 
 
+def _extension_entry(t) -> dict:
+    """The extended law past impingement: beta, its calibration and validity range."""
+    x = t.extension or {}
+    runs = [r for r in x.get("runs", []) if r.get("n_past_steps")]
+    entry = {
+        "law": extended_law_text(),
+        "H": x.get("H"),
+        "beta": x.get("beta"),
+        "beta_stderr": x.get("beta_stderr"),
+        "calibrated": x.get("beta") is not None,
+        "n_points_past_impingement": x.get("n_points_past", 0),
+        "rel_rms_past": x.get("rel_rms_past"),
+        "max_rel_error_past": x.get("max_rel_error_past"),
+        "target_max_rel_error": x.get("target_max_rel_error"),
+        "target_met": x.get("target_met"),
+        "validity": {
+            "requires": "three wall pairs (closed box); monotone loading from the impingement "
+            "state; unloading not covered",
+            "strain_from": min((r["impingement_strain"] for r in runs), default=None),
+            "strain_to_calibrated": max((r["last_strain"] for r in runs), default=None),
+            "per_loading": {
+                r["name"]: {
+                    "impingement_strain": r["impingement_strain"],
+                    "last_fem_strain": r["last_strain"],
+                    "steps_past_impingement": r["n_past_steps"],
+                    "max_rel_error": r["past"]["extended"]["max_rel_error"],
+                }
+                for r in runs
+            },
+        },
+    }
+    if x.get("beta") is None:
+        entry["note"] = f"not calibrated: {x.get('fit_error', 'no extension computed')}"
+    return entry
+
+
 def write_dem_parameters(result: Table1Result, out_dir: str | Path) -> list[Path]:
     """One JSON per material, ``dem_sy{sy:g}_nu{nu:g}.json``, enough to implement the law."""
     out_dir = Path(out_dir)
@@ -104,6 +141,7 @@ def write_dem_parameters(result: Table1Result, out_dir: str | Path) -> list[Path
                 },
             },
             "law": dem_law_text(f.consistency),
+            "past_impingement": _extension_entry(t),
             "provenance": {
                 "run_dirs": list(m.run_dirs),
                 "loadings": list(m.loadings),

@@ -19,8 +19,10 @@ import numpy as np
 
 from sphere_triax import __version__
 
+from .extension_report import material_extension
 from .hardness_fit import HardnessFit, VariantFit, fit_hardness, fit_hardness_variant
 from .paper import paper_reference
+from .rms_definitions import material_rms_definitions
 from .runs import MaterialKey, MaterialRuns, collect_runs, find_material, material_list
 from .sensitivity import normalise_sets, sensitivity
 from .truncated_sphere import CONSISTENCY_MODES, model_limit
@@ -57,6 +59,10 @@ class MaterialTable:
     limits: list[dict[str, Any]]  # model limit per run, at the fitted H
     fitted_strain_max: float
     paper: dict[str, float] | None
+    #: candidate RMS definitions at the fitted H (rms_definitions.material_rms_definitions)
+    rms_definitions: list[dict[str, Any]] | None = None
+    #: the law past impingement against the FEM (extension_report.material_extension)
+    extension: dict[str, Any] | None = None
 
     @property
     def key(self) -> MaterialKey:
@@ -184,6 +190,8 @@ def table1(
                 limits=limits,
                 fitted_strain_max=float(fitted.max()) if fitted.size else 0.0,
                 paper=paper_reference(*key),
+                rms_definitions=material_rms_definitions(mat, main),
+                extension=material_extension(mat, main.H, consistency),
             )
         )
     options = {

@@ -24,7 +24,7 @@ solve and updated between solves until it no longer changes.
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,12 +143,17 @@ def load_curves(run_dir: str | Path) -> Curves:
 
 @dataclass(frozen=True)
 class Run:
-    """One FEM loading: d (steps, 3) [mm], F (steps, 3) [N], walls (3,) bool."""
+    """One FEM loading: d (steps, 3) [mm], F (steps, 3) [N], walls (3,) bool.
+
+    ``columns``: the run's other curve columns, one value per step (e.g. volume_ratio, and
+    A_x, A_y, A_z, the contact area per wall in mm^2, where the curves have them).
+    """
 
     d: np.ndarray
     F: np.ndarray
     walls: np.ndarray
     name: str = ""
+    columns: Mapping[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
         d = np.atleast_2d(np.asarray(self.d, float))
@@ -159,10 +164,15 @@ class Run:
         object.__setattr__(self, "d", d)
         object.__setattr__(self, "F", F)
         object.__setattr__(self, "walls", walls)
+        cols = {k: np.asarray(v) for k, v in self.columns.items()}
+        short = sorted(k for k, v in cols.items() if v.shape[:1] != d.shape[:1])
+        if short:
+            raise ValueError(f"run {self.name!r}: columns {short} do not have {len(d)} rows")
+        object.__setattr__(self, "columns", cols)
 
     @classmethod
     def from_curves(cls, curves: Curves, walls: Sequence[bool], name: str = "") -> Run:
-        return cls(curves.d, curves.F, np.asarray(walls, bool), name)
+        return cls(curves.d, curves.F, np.asarray(walls, bool), name, curves.columns)
 
     def strain(self, R0: float) -> np.ndarray:
         """Engineering strain max_i d_i / R0 over the existing wall pairs, per step."""

@@ -17,8 +17,19 @@ import numpy as np
 from sphere_triax.files import atomic_write_text
 from sphere_triax.scene import AXES
 
+from .extension_report import TARGET_REL_ERROR
 from .fits import MaterialTable, Table1Result
 from .hardness_fit import HardnessFit, VariantFit
+from .rms_definitions import (
+    AGGREGATIONS,
+    BASELINE,
+    COUNTINGS,
+    RANGES,
+    REPRODUCE_TOL,
+    UNIAXIAL,
+    RmsDefinition,
+    compare_with_paper,
+)
 
 __all__ = ["fmt", "jsonable", "markdown", "result_dict", "variant_dict", "write_table1"]
 
@@ -129,6 +140,7 @@ def material_dict(t: MaterialTable) -> dict[str, Any]:
                 "strain_min_model_limit": t.validity_strain_min,
                 "strain_max_fitted": t.fitted_strain_max,
             },
+            "past_impingement": t.extension,
         }
     )
 
@@ -144,6 +156,15 @@ def result_dict(result: Table1Result) -> dict[str, Any]:
             "options": result.options,
             "notes": list(result.notes),
             "materials": [material_dict(t) for t in result.materials],
+            "rms_definitions": {
+                "definitions": {
+                    "counting": COUNTINGS,
+                    "aggregation": AGGREGATIONS,
+                    "range": RANGES,
+                    "uniaxial": UNIAXIAL,
+                },
+                **compare_with_paper(result.materials),
+            },
         }
     )
 
@@ -240,11 +261,170 @@ def markdown(result: Table1Result) -> str:
             f"largest fitted strain {t.fitted_strain_max:.4f}"
         )
         lines.append("")
+    lines += rms_markdown(result)
+    lines += extension_markdown(result)
     lines.append("## Notes")
     lines.append("")
     lines += [f"- {n}" for n in result.notes]
     lines.append("")
     return "\n".join(lines)
+
+
+def _shown_definitions(closest: str | None) -> list[RmsDefinition]:
+    """The baseline (Table 1's RMS), every one-choice change of it, and the closest match."""
+    b = BASELINE
+    shown = [b]
+    for field_name, choices in (
+        ("counting", COUNTINGS),
+        ("aggregation", AGGREGATIONS),
+        ("range", RANGES),
+        ("uniaxial", UNIAXIAL),
+    ):
+        for c in choices:
+            if c != getattr(b, field_name):
+                shown.append(RmsDefinition(**{**b.__dict__, field_name: c}))
+    if closest is not None and closest not in {d.key for d in shown}:
+        shown.append(RmsDefinition(*closest.split("/")))
+    return shown
+
+
+def rms_markdown(result: Table1Result) -> list[str]:
+    """The RMS question (issue 10, item 4): candidate definitions beside the paper's RMS."""
+    cmp = compare_with_paper(result.materials)
+    by_key: dict[str, list[dict]] = {}
+    for row in cmp["rows"]:
+        by_key.setdefault(row["key"], []).append(row)
+    tol = 100 * REPRODUCE_TOL
+    repro = cmp["reproducing"]
+    lines = [
+        "## Which RMS did the paper report?",
+        "",
+        "All at the fitted H of the table above; e = F_model - F_FEM per wall, full particle "
+        "(octant x 4). The two walls of an axis carry identical residuals (the octant is "
+        "mirrored, the model symmetric), so per wall and per axis (pair of opposite walls) give "
+        "the same RMS when the mean runs over the residuals ('contact'); they differ only when a "
+        "pair is lumped (pair_squares: sqrt 2, pair_force: 2 x) or the norm is taken per step "
+        "(step_axes: ~sqrt 3, step_walls: ~sqrt 6 x). Ranges: model impingement (Table 1), FEM "
+        "patches meeting (needs the curve columns A_x, A_y, A_z), FEM onset of stage 4 "
+        "(stages.json), the whole curve. Uniaxial: runs with the z wall pair only.",
+        "",
+        f"Reproduces the paper (ours / paper within 1 +- {tol:.1f} % in every row): "
+        + (", ".join(repro) if repro else f"**none** of the {len(by_key)} definitions")
+        + ".",
+    ]
+    if cmp["closest"] is not None:
+        ratios = ", ".join(
+            fmt(r["ratio"], ".3f") for r in by_key[cmp["closest"]] if r["paper_rms"] is not None
+        )
+        lines.append(
+            f"Closest: {cmp['closest']} (ours / paper = {ratios}; worst factor "
+            f"{cmp['closest_worst_ratio']:.3f})."
+        )
+    lines += [
+        "",
+        "| definition | sy (MPa) | nu | H (MPa) | points | steps | RMS ours (N) "
+        "| RMS paper (N) | ours / paper | note |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for d in _shown_definitions(cmp["closest"]):
+        for r in by_key.get(d.key, []):
+            note = r["note"] + (
+                f"; {r['n_unsolved']} points without root" if r["n_unsolved"] else ""
+            )
+            lines.append(
+                f"| {d.key} | {r['yield_stress']:g} | {r['poisson']:g} | {r['H']:.1f} "
+                f"| {r['n_points']} | {r['n_steps']} | {fmt(r['rms'], '.2f')} "
+                f"| {fmt(r['paper_rms'])} | {fmt(r['ratio'], '.3f')} | {note.strip('; ')} |"
+            )
+    lines += [
+        "",
+        f"All {len(by_key)} definitions (5 countings x 3 aggregations x 4 ranges x 2) are in "
+        "table1.json, rms_definitions.rows.",
+        "",
+    ]
+    return lines
+
+
+def _stat_cells(st: dict) -> str:
+    unsolved = f" ({st['n_unsolved']} w/o root)" if st["n_unsolved"] else ""
+    return f"{fmt(st['rms'], '.2f')}{unsolved} | {fmt_pct(st['max_rel_error'])}"
+
+
+def fmt_pct(v: float | None) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{100 * v:.1f} %"
+
+
+def extension_markdown(result: Table1Result) -> list[str]:
+    """The law past impingement (issue 10, item 2): per loading and per stage."""
+    lines = [
+        "## Past impingement: the extended law",
+        "",
+        "Constant H = the paper's law at the fitted H, continued past impingement where its "
+        "cubic has a root; extended = the same up to the model's impingement, then the blend "
+        "into the bulk asymptote of the box (sphere_triax.analysis.past_impingement: void "
+        "closing with the pressure, scale beta H; neo-Hookean p(J) = kappa/2 (1/J - J)). "
+        f"Target: |F_model - F_FEM| / F_FEM <= {100 * TARGET_REL_ERROR:g} % at every strain past "
+        "impingement (walls above 1 N).",
+        "",
+    ]
+    for t in result.materials:
+        x = t.extension
+        if x is None:
+            continue
+        lines.append(f"### sy = {t.key[0]:g} MPa, nu = {t.key[1]:g}")
+        lines.append("")
+        if x.get("beta") is None:
+            lines += [f"- beta not fitted: {x.get('fit_error')}", ""]
+            continue
+        lines.append(
+            f"- beta = {x['beta']:.3f} +- {x['beta_stderr']:.3f} (fitted at H = {x['H']:.2f} MPa "
+            f"on {x['n_points_past']} points past impingement); relative error there: RMS "
+            f"{fmt_pct(x['rel_rms_past'])}, max {fmt_pct(x['max_rel_error_past'])}; target "
+            + ("met" if x["target_met"] else "not met")
+            + f" (worst loading {fmt_pct(x['target_worst'])})"
+        )
+        lines += [
+            "",
+            "| loading | impingement strain (model) | last FEM strain | steps past | constant H: "
+            "RMS (N) | max rel | extended: RMS (N) | max rel | J ext / J FEM (last step) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in x["runs"]:
+            if "past" not in r:
+                lines.append(f"| {r['name']} | {r.get('note', '')} | | | | | | | |")
+                continue
+            vol = r.get("volume_past")
+            jj = f"{vol[-1]['J_model']:.4f} / {vol[-1]['J_fem']:.4f}" if vol else "n/a"
+            c, e = r["past"]["constant_H"], r["past"]["extended"]
+            lines.append(
+                f"| {r['name']} | {fmt(r['impingement_strain'], '.4f')} "
+                f"| {fmt(r['last_strain'], '.3f')} | {r['n_past_steps']} "
+                f"| {_stat_cells(c)} | {_stat_cells(e)} | {jj} |"
+            )
+        lines += [
+            "",
+            "| loading | stage | points | constant H: RMS (N) | max rel | extended: RMS (N) "
+            "| max rel |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in x["runs"]:
+            for st in r.get("stages") or []:
+                c = st["constant_H"]
+                if c["n_points"] + c["n_unsolved"] == 0:
+                    continue
+                lines.append(
+                    f"| {r['name']} | {st['stage']} {st['name']} | {c['n_points']} "
+                    f"| {_stat_cells(c)} | {_stat_cells(st['extended'])} |"
+                )
+        for st in x["per_stage"]:
+            if st["constant_H"]["n_points"] + st["constant_H"]["n_unsolved"] == 0:
+                continue
+            lines.append(
+                f"| all | {st['stage']} {st['name']} | {st['constant_H']['n_points']} "
+                f"| {_stat_cells(st['constant_H'])} | {_stat_cells(st['extended'])} |"
+            )
+        lines.append("")
+    return lines
 
 
 def write_table1(result: Table1Result, out_dir: str | Path) -> dict[str, Path]:

@@ -93,7 +93,8 @@ def collect_runs(run_dirs: Iterable[str | Path]) -> dict[MaterialKey, MaterialRu
             np.isfinite(np.where(walls, F, 0.0)), axis=1
         )
         label = _loading_label(scene.loading.rates, scene.loading.walls)
-        entries.append((scene, folder, label, d[finite], F[finite], walls))
+        cols = {k: np.asarray(v)[finite] for k, v in curves.columns.items()}
+        entries.append((scene, folder, label, d[finite], F[finite], walls, cols))
     if not entries:
         raise ValueError("no run folders given")
 
@@ -118,12 +119,12 @@ def collect_runs(run_dirs: Iterable[str | Path]) -> dict[MaterialKey, MaterialRu
                 )
         labels = [lab for _, _, lab, *_ in items]
         runs = []
-        for k, (_, folder, label, d, F, walls) in enumerate(items):
+        for k, (_, folder, label, d, F, walls, cols) in enumerate(items):
             name = label if labels.count(label) == 1 else f"{label} [{folder.name or k}]"
-            runs.append(Run(d, F, walls, name))
+            runs.append(Run(d, F, walls, name, cols))
         names = [r.name for r in runs]
         if len(set(names)) < len(names):  # same folder name twice: fall back to an index
-            runs = [Run(r.d, r.F, r.walls, f"{r.name} #{k}") for k, r in enumerate(runs)]
+            runs = [Run(r.d, r.F, r.walls, f"{r.name} #{k}", r.columns) for k, r in enumerate(runs)]
         s0 = items[0][0]
         out[key] = MaterialRuns(
             yield_stress=key[0],

@@ -13,16 +13,21 @@ paper reads the coalescence strain off Fig. 2 for these two loadings only (0.10 
 Stage 3, reduced stiffness, ends at the **onset of elastic volume reduction** (stage 4): the
 first step after coalescence at which the tangent stiffness dF/d(strain) exceeds
 ``STAGE4_STIFFENING`` times the lowest stiffness seen since coalescence (the stage-3 slope)
-and keeps exceeding it to the end of the run. The elastic asymptote of the paper,
-F = 4 r^2 kappa (1 - 8 r^3 / V0), is what the force approaches there.
+and keeps exceeding it to the end of the run. The force approaches the bulk asymptote of
+the box there, F_i = p(J_box) 4 r_j r_k with the material's p(J) = kappa/2 (1/J - J)
+(the paper's Fig. 2b line, 4 r^2 kappa (1 - 8 r^3 / V0), is its linearised cube form).
 
 Pure numpy: works on any code's curves. Units: mm, N, MPa.
 """
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
+from sphere_triax.analysis.past_impingement import bulk_asymptote_forces
 from sphere_triax.analysis.truncated_sphere import coalescence_force, elastic_asymptote_force
 
 #: Stiffening (ratio of slopes) that marks the onset of stage 4. The stage-3 slope of a
@@ -146,20 +151,78 @@ def stages_report(curves: dict, radius, rates, walls, yield_stress, kappa) -> di
             if paper_strain is None
             else paper_estimates(radius, yield_stress, paper_strain, cavity_kind),
         }
-        if kind == "triaxial":
-            # the displaced material fills the cube of half-width r when 8 r^3 = V0; beyond,
-            # the force approaches the elastic asymptote
-            void_filled = 1.0 - (np.pi / 6.0) ** (1.0 / 3.0)
+        if len(set(walls)) == 3 and max(rates) > 0:
+            # the box of the walls holds V0 at this strain (for 1:1:1: 8 r^3 = V0); beyond,
+            # the force approaches the bulk asymptote p(J_box) 4 r_j r_k
+            direction = np.asarray(rates, float) / max(rates)
+            void_filled = box_fill_strain(direction)
             report["paper"]["void_filled_strain"] = void_filled
-            if strain[-1] > void_filled:
-                r_end = radius * (1.0 - strain[-1])
-                report["paper"]["elastic_asymptote_at_final_strain"] = {
+            if void_filled is not None and strain[-1] > void_filled:
+                r_end = radius - np.array([float(curves[f"d_{a}"][-1]) for a in "xyz"])
+                forces = bulk_asymptote_forces(r_end, radius, kappa)
+                entry = {
                     "strain": float(strain[-1]),
-                    "force": float(elastic_asymptote_force(r_end, kappa, radius)),
+                    "force": float(forces[fastest]),
+                    "forces": [float(f) for f in forces],
                     "measured_force": float(force[-1]),
+                    "asymptote": "p(J_box) 4 r_j r_k, p = kappa/2 (1/J - J) (the material's "
+                    "volumetric law), J_box = 8 r_x r_y r_z / V0",
                 }
+                if kind == "triaxial":  # the paper's Fig. 2b line: linear Eq. 6, cube only
+                    entry["force_linear_paper"] = float(
+                        elastic_asymptote_force(r_end[fastest], kappa, radius)
+                    )
+                report["paper"]["elastic_asymptote_at_final_strain"] = entry
         if report["coalescence"] is not None:
             report["paper"]["at_detected_coalescence"] = paper_estimates(
                 radius, yield_stress, report["coalescence"]["strain"], cavity_kind
             )
     return report
+
+
+def box_fill_strain(direction) -> float | None:
+    """Strain s (fastest wall d / R0) at which the box of half-widths R0 (1 - s c_i) holds the
+    initial volume, 8 prod(1 - s c_i) = 4 pi / 3 (c = direction, max 1); None if never."""
+    c = np.asarray(direction, float)
+    target = np.pi / 6.0
+
+    def box(s):
+        return float(np.prod(1.0 - s * c))
+
+    if box(1.0) > target:
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if box(mid) > target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def read_stages(run_dir) -> dict | None:
+    """A run folder's stages.json, or None if it has none (or an unreadable one)."""
+    try:
+        return json.loads((Path(run_dir) / "stages.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+STAGE_NAMES = {1: "elastic", 2: "local plastic", 3: "coalesced", 4: "elastic volume reduction"}
+
+
+def step_stages(d, stages: dict | None, radius: float) -> np.ndarray | None:
+    """The stage (1-4) of every step of a run, from its stages.json content.
+
+    The events' strains are those of the report's fastest wall (``stages["wall"]``): stage 2
+    from first yield, 3 from coalescence, 4 from the onset of elastic volume reduction; an
+    event that was not detected leaves the later stages unreached. None without a report.
+    """
+    if not stages or stages.get("wall") not in ("x", "y", "z"):
+        return None
+    strain = np.asarray(d, float)[:, "xyz".index(stages["wall"])] / radius
+    out = np.ones(strain.shape, int)
+    for key in ("first_yield", "coalescence", "elastic_volume_reduction"):
+        event = stages.get(key)
+        if event is None:
+            break
+        out += strain >= float(event["strain"]) - 1e-12
+    return out

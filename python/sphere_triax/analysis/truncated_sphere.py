@@ -616,9 +616,11 @@ def coalescence_force(r: ArrayLike, sy: float, loading: str = "uniaxial") -> np.
 
 
 def elastic_asymptote_force(r: ArrayLike, kappa: float, R0: float) -> np.ndarray:
-    """Elastic asymptote of proportional triaxial loading: F = 4 r^2 kappa (1 - 8 r^3 / V0).
+    """The paper's elastic asymptote (Fig. 2b) of 1:1:1 loading: F = 4 r^2 kappa (1 - 8 r^3 / V0).
 
     The particle fills the cube of half-width r: contact area 4 r^2, volume 8 r^3 in Eq. (6).
+    Linearised and cube-only: 26 % below the material's own volumetric law at J = 0.66; the
+    law past impingement uses ``past_impingement.bulk_asymptote_forces`` (any box).
     Only meaningful for r < (V0/8)^(1/3) = (pi/6)^(1/3) R0 ~ 0.806 R0 (cube smaller than the
     particle); the raw (negative) value is returned beyond that.
     """
