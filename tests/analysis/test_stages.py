@@ -5,7 +5,13 @@ import inspect
 import numpy as np
 import pytest
 
-from sphere_triax.analysis.stages import loading_kind, paper_estimates, stages_report
+from sphere_triax.analysis.stages import (
+    box_fill_strain,
+    loading_kind,
+    paper_estimates,
+    stages_report,
+    step_stages,
+)
 
 R0 = 0.5
 SY = 100.0
@@ -77,3 +83,50 @@ def test_paper_estimates_takes_no_unused_modulus():
     # uniaxial at strain 0.1: r = c = 0.45, F = 2 pi 100 0.45^2 / 3 = 42.41 N (paper: ~42 N)
     est = paper_estimates(R0, SY, 0.1, "uniaxial")
     assert est["cavity_model_coalescence_force"] == pytest.approx(42.4115, abs=1e-4)
+
+
+def test_box_fill_strain_and_stage_of_each_step():
+    # 1:1:1: 8 (R0 (1 - s))^3 = 4 pi R0^3 / 3  ->  s = 1 - (pi/6)^(1/3) = 0.1940040
+    assert box_fill_strain((1, 1, 1)) == pytest.approx(0.1940040, abs=1e-7)
+    # 1:0.5:0.5: (1 - s)(1 - s/2)^2 = pi/6 = 0.5235988 between s = 0.28 (0.5356) and 0.29
+    s = box_fill_strain((1, 0.5, 0.5))
+    assert 0.28 < s < 0.29
+    assert (1 - s) * (1 - s / 2) ** 2 == pytest.approx(np.pi / 6, abs=1e-12)
+    ev = lambda s: {"strain": s}  # noqa: E731
+    stages = {
+        "wall": "y",
+        "first_yield": ev(0.02),
+        "coalescence": ev(0.06),
+        "elastic_volume_reduction": ev(0.18),
+    }
+    d = np.outer([0.0, 0.02, 0.04, 0.06, 0.17, 0.18, 0.2], [0.0, R0, 0.0])  # strain on y
+    assert step_stages(d, stages, R0).tolist() == [1, 2, 2, 3, 3, 4, 4]
+    stages["elastic_volume_reduction"] = None
+    assert step_stages(d, stages, R0).tolist() == [1, 2, 2, 3, 3, 3, 3]
+    assert step_stages(d, None, R0) is None
+
+
+def test_stages_report_uses_the_bulk_asymptote_of_the_box():
+    # 1:1:1 to strain 0.2: r = 0.4, J_box = 0.512 / 0.5235988 = 0.9778480,
+    # p = 4166.667 (1.0226539 - 0.9778480) = 186.6912 MPa, F = p 0.64 = 119.4824 N; the
+    # paper's linear cube form gives 0.64 * 8333.33 (1 - 0.9778480) = 118.1442 N
+    s = np.linspace(0, 0.2, 21)
+    c = {
+        "d_x": s * R0,
+        "d_y": s * R0,
+        "d_z": s * R0,
+        "F_x": 400 * s,
+        "F_y": 400 * s,
+        "F_z": 400 * s,
+        "plastic_volume_fraction": (s > 0.01).astype(float),
+        "coalesced_x-y": s > 0.06,
+    }
+    asym = stages_report(c, R0, (1, 1, 1), ("x", "y", "z"), SY, KAPPA)["paper"][
+        "elastic_asymptote_at_final_strain"
+    ]
+    assert asym["force"] == pytest.approx(119.4824, abs=1e-4)
+    assert asym["force_linear_paper"] == pytest.approx(118.1442, abs=1e-4)
+    # 1:1:0.5 has its own box: fill at 8 (1 - s)^2 (1 - s/2) = pi/6 beyond strain 0.2
+    rep = stages_report(c | {"d_z": s * R0 / 2}, R0, (1, 1, 0.5), ("x", "y", "z"), SY, KAPPA)
+    assert rep["paper"]["void_filled_strain"] > 0.2
+    assert "elastic_asymptote_at_final_strain" not in rep["paper"]

@@ -33,3 +33,16 @@ def test_every_run_reaches_past_the_model_limit(preset):
             limit = impingement_strain(rates, 2.0 * sy, kappa)
             assert end >= limit, (preset, sy, nu, rates, end, limit)
             assert end <= MAX_FINAL_STRAIN + 1e-12
+
+
+def test_uniaxial_scenes_hook():
+    from sphere_triax.study import study_scenes, uniaxial_scenes
+
+    uni = uniaxial_scenes("ci")
+    assert len(uni) == len(MATERIALS)
+    assert not set(uni) & set(study_scenes("ci"))  # merging never replaces a triaxial run
+    for scene in uni.values():
+        assert scene.loading.walls == ("z",) and scene.loading.rates == (0.0, 0.0, 1.0)
+        assert scene.loading.final_strain == pytest.approx(MAX_FINAL_STRAIN)
+        assert scene.loading.steps * PRESETS["ci"].strain_step == pytest.approx(MAX_FINAL_STRAIN)
+        assert scene.mesh.size == PRESETS["ci"].mesh_size
