@@ -42,7 +42,7 @@ def dem_law_text(consistency: str = "first_order") -> str:
         "(5) Validity: only before contact impingement, i.e. while for every pair of active "
         "contacts r_i r_j - sqrt(R^2 - r_i^2) sqrt(R^2 - r_j^2) > R^2 (n_i . n_j) "
         "(perpendicular contacts: r_i^2 + r_j^2 > R^2), and within the validity strain range "
-        "of this file. "
+        "of this file; past impingement use the law under 'past_impingement'. "
     )
     if consistency == "exact":
         base += (

@@ -304,7 +304,8 @@ def rms_markdown(result: Table1Result) -> list[str]:
         "mirrored, the model symmetric), so per wall and per axis (pair of opposite walls) give "
         "the same RMS when the mean runs over the residuals ('contact'); they differ only when a "
         "pair is lumped (pair_squares: sqrt 2, pair_force: 2 x) or the norm is taken per step "
-        "(step_axes: ~sqrt 3, step_walls: ~sqrt 6 x). Ranges: model impingement (Table 1), FEM "
+        "(step_axes: ~sqrt 3, step_walls: ~sqrt 6 x). Octant forces (a quarter) would make the "
+        "paper's RMS smaller than ours, not larger. Ranges: model impingement (Table 1), FEM "
         "patches meeting (needs the curve columns A_x, A_y, A_z), FEM onset of stage 4 "
         "(stages.json), the whole curve. Uniaxial: runs with the z wall pair only.",
         "",

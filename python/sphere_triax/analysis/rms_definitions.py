@@ -7,7 +7,9 @@ counting -- what one residual is, and what the sum of squares is divided by.  e 
     F_FEM of one wall, in N, full particle.  The FEM is an octant (ours, and the paper's:
     "one octant of the particles was discretised"); its reaction on the octant's quarter of
     a patch is reported times 4, so both walls of an axis carry the same force in the FEM as
-    in the model, and the residuals of the two walls of an axis are identical.  Counting
+    in the model, and the residuals of the two walls of an axis are identical.  (Had the
+    paper fitted the octant's own reactions, a quarter of the full forces, its RMS would be
+    4 x smaller than ours, not 1.8-2.3 x larger.)  Counting
     "per wall" (6 per step) or "per axis" / "per pair of opposite walls" (3 per step) with a
     mean over the residuals therefore gives the same number ("contact").  They differ only
     when the pair is lumped or the normalisation is per step:
@@ -30,7 +32,8 @@ range -- which steps: ``model_impingement`` (the Table 1 points: before the mode
     contact area of wall i from the curve columns A_x, A_y, A_z; a disc of area A_i around the
     pole of wall i reaches the plane of wall j there; for the truncated sphere this is exactly
     r_i^2 + r_j^2 <= R^2); ``fem_stage4`` (before the FEM's onset of elastic volume reduction
-    in stages.json: a later end); ``whole_curve`` (every step where the model has a root).
+    in stages.json; on the ci runs it falls at or just before the model's impingement);
+    ``whole_curve`` (every step where the model has a root).
     FEM ranges use the model past its own impingement where it still has a root; steps without
     one are left out and counted.
 
