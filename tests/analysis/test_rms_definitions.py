@@ -192,3 +192,13 @@ def test_the_definition_that_matches_the_paper_is_found(tmp_path):
     assert row["paper_rms"] == 5.8
     # 2/sqrt(3) = 1.155 lies outside the window, so the neighbours are told apart
     assert 2 / math.sqrt(3) > 1 + 2 * REPRODUCE_TOL - 1e-3
+
+
+def test_a_zero_rms_is_no_match(tmp_path):
+    # curves equal to the model (e = 0): ours / paper = 0, never a match, and no math error
+    run, Fm = make_run((1, 1, 1), [True] * 3, 0.0)
+    mat = MaterialRuns(100.0, 0.3, 1e4, R0, KAPPA, (run,), ("1:1:1",), (tmp_path,))
+    fit = SimpleNamespace(H=H, consistency="first_order", masks=[Fm > 0])
+    rows = material_rms_definitions(mat, fit)
+    out = compare_with_paper([SimpleNamespace(key=(100.0, 0.3), fit=fit, rms_definitions=rows)])
+    assert out["reproducing"] == [] and out["closest"] is None

@@ -285,7 +285,7 @@ def compare_with_paper(tables) -> dict[str, Any]:
                 }
             )
             if paper is not None:
-                bad = math.inf if ratio is None else abs(math.log(ratio))
+                bad = math.inf if not ratio else abs(math.log(ratio))  # None or 0: no match
                 worst[d["key"]] = max(worst.get(d["key"], 0.0), bad)
     ok = [k for k, w in worst.items() if w <= math.log(1.0 + REPRODUCE_TOL)]
     finite = {k: w for k, w in worst.items() if math.isfinite(w)}
