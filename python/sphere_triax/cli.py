@@ -249,6 +249,7 @@ def _run(args, comm) -> int:
 
 
 def _fit(run_dirs, out: Path, consistency: str, allow_incomplete: bool = False) -> int:
+    from sphere_triax.analysis.assumptions import plot_assumptions
     from sphere_triax.analysis.table1 import (
         plot_fig3,
         table1,
@@ -277,6 +278,13 @@ def _fit(run_dirs, out: Path, consistency: str, allow_incomplete: bool = False) 
     keys = [m.key for m in result.materials]
     for sy, nu in keys:
         plot_fig3(result, out / f"fig3_sy{sy:g}_nu{nu:g}.png", material=(sy, nu))
+    for t in result.materials:
+        if t.assumptions:
+            plot_assumptions(
+                f"sy = {t.key[0]:g} MPa, nu = {t.key[1]:g}, H = {t.fit.H:.1f} MPa",
+                t.assumptions,
+                out / f"assumptions_sy{t.key[0]:g}_nu{t.key[1]:g}.png",
+            )
     print(paths["md"].read_text(), end="")
     return 0
 

@@ -78,3 +78,24 @@ def test_old_runs_without_the_columns_are_named(tmp_path):
     (folder / "curves.csv").write_text("step,d_x,d_y,d_z,F_x,F_y,F_z\n0,0,0,0,0,0,0\n")
     with pytest.raises(KeyError, match="A_x"):
         assumption_rows(folder, [True] * 3, R0, H, KAPPA)
+
+
+def test_table1_reports_the_assumptions_and_what_H_is(tmp_path):
+    """Through table1(): the rows of each run with the columns, in table1.md and the JSON."""
+    from sphere_triax.analysis.report import markdown, result_dict
+    from sphere_triax.analysis.table1 import table1
+
+    folders = []
+    for k, rates in enumerate([(1.0, 1.0, 1.0), (1.0, 1.0, 0.5)]):
+        _write_run(tmp_path / f"run{k}", rates, [0.0, 0.04, 0.08, 0.12])
+        folders.append(tmp_path / f"run{k}")
+    result = table1(folders, n_bootstrap=0)
+    (t,) = result.materials
+    assert t.fit.H == pytest.approx(H, rel=1e-6)  # the curves are the model's at H
+    assert sorted(t.assumptions) == ["1:1:0.5", "1:1:1"]
+    text = markdown(result)
+    assert "**What H is.**" in text and "| 0.080 | 0.800 | 0.800 | 0.800 | 1.250 |" in text
+    data = result_dict(result)["materials"][0]
+    rows = data["assumptions"]["1:1:1"]
+    assert [r["strain"] for r in rows] == pytest.approx([0.04, 0.08, 0.12])
+    assert "geometric_hardness" in data

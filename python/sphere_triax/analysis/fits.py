@@ -19,7 +19,9 @@ import numpy as np
 
 from sphere_triax import __version__
 
+from .assumptions import AssumptionRow, assumption_rows, has_assumption_columns
 from .extension_report import material_extension
+from .geometric_hardness import GeometricFit, fit_geometric_hardness
 from .hardness_fit import HardnessFit, VariantFit, fit_hardness, fit_hardness_variant
 from .paper import paper_reference
 from .rms_definitions import material_rms_definitions
@@ -63,6 +65,11 @@ class MaterialTable:
     rms_definitions: list[dict[str, Any]] | None = None
     #: the law past impingement against the FEM (extension_report.material_extension)
     extension: dict[str, Any] | None = None
+    #: the hardness from the contact geometry (geometric_hardness), on the fit's points
+    geometric: GeometricFit | None = None
+    geometric_error: str | None = None
+    #: the model's assumptions measured per run (assumptions.py; runs with the columns)
+    assumptions: dict[str, list[AssumptionRow]] = field(default_factory=dict)
 
     @property
     def key(self) -> MaterialKey:
@@ -98,6 +105,15 @@ class Table1Result:
                 f"no material sy={yield_stress:g}, nu={poisson:g} (have {material_list(tables)})"
             )
         return tables[key]
+
+
+def _assumptions(mat: MaterialRuns, H: float) -> dict[str, list[AssumptionRow]]:
+    """Per run that has the assumption columns (runs made before them have not)."""
+    out = {}
+    for run, folder in zip(mat.runs, mat.run_dirs, strict=True):
+        if has_assumption_columns(folder):
+            out[run.name] = assumption_rows(folder, run.walls, mat.R0, H, mat.kappa)
+    return out
 
 
 def _fit_variants(mat: MaterialRuns, consistency: str, kw) -> tuple[dict, dict[str, str]]:
@@ -174,6 +190,11 @@ def table1(
         limits = [
             model_limit(r.d, r.walls, mat.R0, main.H, mat.kappa, consistency) for r in mat.runs
         ]
+        geometric, geometric_error = None, None
+        try:
+            geometric = fit_geometric_hardness(mat.runs, mat.R0, mat.kappa, main)
+        except (ValueError, RuntimeError) as e:
+            geometric_error = str(e)
         fitted = np.concatenate(
             [r.strain(mat.R0)[m.any(axis=1)] for r, m in zip(mat.runs, main.masks, strict=True)]
         )
@@ -192,6 +213,9 @@ def table1(
                 paper=paper_reference(*key),
                 rms_definitions=material_rms_definitions(mat, main),
                 extension=material_extension(mat, main.H, consistency),
+                geometric=geometric,
+                geometric_error=geometric_error,
+                assumptions=_assumptions(mat, main.H),
             )
         )
     options = {

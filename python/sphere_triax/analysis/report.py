@@ -6,6 +6,7 @@ numbers become null.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping
@@ -17,6 +18,7 @@ import numpy as np
 from sphere_triax.files import atomic_write_text
 from sphere_triax.scene import AXES
 
+from .assumptions import assumptions_markdown
 from .extension_report import TARGET_REL_ERROR
 from .fits import MaterialTable, Table1Result
 from .hardness_fit import HardnessFit, VariantFit
@@ -141,8 +143,27 @@ def material_dict(t: MaterialTable) -> dict[str, Any]:
                 "strain_max_fitted": t.fitted_strain_max,
             },
             "past_impingement": t.extension,
+            "geometric_hardness": _geometric_dict(t),
+            "assumptions": {
+                name: [dataclasses.asdict(r) for r in rows] for name, rows in t.assumptions.items()
+            },
         }
     )
+
+
+def _geometric_dict(t: MaterialTable) -> dict[str, Any]:
+    g = t.geometric
+    if g is None:
+        return {"error": t.geometric_error}
+    return {
+        "law": "H_i = H0 (a_i/R)^-q (1 + c omega_i^m), omega_i = sum_j!=i (a_j/r_i)^2",
+        **dataclasses.asdict(g.law),
+        "rms": g.rms,
+        "rms_constant_H": g.rms_constant,
+        "rms_ratio": g.rms_ratio,
+        "n_points": g.n_points,
+        "halves_rms": g.rms_ratio <= 0.5,
+    }
 
 
 def result_dict(result: Table1Result) -> dict[str, Any]:
@@ -263,6 +284,8 @@ def markdown(result: Table1Result) -> str:
         lines.append("")
     lines += rms_markdown(result)
     lines += extension_markdown(result)
+    lines += geometric_markdown(result)
+    lines += assumptions_section(result)
     lines.append("## Notes")
     lines.append("")
     lines += [f"- {n}" for n in result.notes]
@@ -349,6 +372,61 @@ def rms_markdown(result: Table1Result) -> list[str]:
 def _stat_cells(st: dict) -> str:
     unsolved = f" ({st['n_unsolved']} w/o root)" if st["n_unsolved"] else ""
     return f"{fmt(st['rms'], '.2f')}{unsolved} | {fmt_pct(st['max_rel_error'])}"
+
+
+def geometric_markdown(result: Table1Result) -> list[str]:
+    """The hardness from the contact geometry (issue 10, item 3) beside the constant H."""
+    lines = [
+        "## Hardness from the contact geometry",
+        "",
+        "H_i = H0 (a_i/R)^-q (1 + c omega_i^m), omega_i = sum_{j != i} (a_j / r_i)^2 "
+        "(a_i = sqrt(R^2 - r_i^2): small contacts are harder, and a contact whose neighbours' "
+        "discs approach its plane is harder still; sphere_triax.analysis.geometric_hardness). "
+        "Fitted on the constant-H fit's own points; the target is half its RMS.",
+        "",
+        "| sy (MPa) | nu | H0 (MPa) | q | c | m | RMS (N) | RMS constant H (N) | ratio | halves? |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for t in result.materials:
+        g = t.geometric
+        if g is None:
+            lines.append(f"| {t.key[0]:g} | {t.key[1]:g} | not fitted: {t.geometric_error} |")
+            continue
+        law = g.law
+        lines.append(
+            f"| {t.key[0]:g} | {t.key[1]:g} | {law.H0:.1f} | {law.q:.3f} | {law.c:.4f} "
+            f"| {law.m:.2f} | {g.rms:.2f} | {g.rms_constant:.2f} | {g.rms_ratio:.3f} "
+            f"| {'yes' if g.rms_ratio <= 0.5 else 'no'} |"
+        )
+    return lines + [""]
+
+
+def assumptions_section(result: Table1Result) -> list[str]:
+    """The model's assumptions against the FEM (issue 10, item 1), and what H therefore is."""
+    lines = [
+        "## The model's assumptions, measured",
+        "",
+        "**What H is.** The model spreads the FEM force over its contact disc S_i = pi (R^2 - "
+        "r_i^2) at one pressure H. The FEM contact (A_i, the curved surface that touches the "
+        "wall) is smaller than S_i, so the FEM's mean contact pressure F_i / A_i is higher than "
+        "H by the same factor: H is an effective hardness, the pressure that reproduces the "
+        "*force* on the model's geometry, not the pressure under the FEM contact. Columns: "
+        "A/S and (F/A)/H per wall; the free surface's best-fit radius about the centre over "
+        "the model's R, and its RMS spread over R; V/V0 of both. Areas are counted at the "
+        "facet quadrature points (the patch edge moves by one facet ring: noisy on coarse "
+        "pole meshes); up to the model's impingement, at the fitted H.",
+        "",
+    ]
+    for t in result.materials:
+        if not t.assumptions:
+            continue
+        lines.append(f"### sy = {t.key[0]:g} MPa, nu = {t.key[1]:g} (H = {t.fit.H:.1f} MPa)")
+        lines.append("")
+        for name, rows in t.assumptions.items():
+            lines.append(assumptions_markdown(name, rows))
+    if not any(t.assumptions for t in result.materials):
+        lines += ["No run has the assumption columns (runs made before they existed).", ""]
+    return lines
 
 
 def fmt_pct(v: float | None) -> str:
