@@ -19,25 +19,23 @@ from sphere_triax.analysis.table1 import PAPER_TABLE1
 pytestmark = pytest.mark.mpi
 
 # Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
-# in benchmarks/results/table1_presets.md, same machine, same code):
+# in benchmarks/results/table1_presets.md, same machine, same code, both presets with
+# Richardson extrapolation of the load step):
 #   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.05 mm,
-#              steps 0.01, `make paper`) against the paper;
+#              steps 0.01 and 0.02, `make paper`) against the paper;
 #   d_coarse = |H_ci - H_paper_preset| / H_paper_preset: the CI preset's discretisation error;
 #   tolerance = d_paper + d_coarse, rounded up to the next 0.5 %.
-#     (100, 0.3): 2.19 % + 1.54 % = 3.73 % -> 4.0 %
-#     (100, 0.4): 3.33 % + 0.92 % = 4.26 % -> 4.5 %
-#     (200, 0.3): 1.84 % + 0.61 % = 2.45 % -> 2.5 %
-#     (200, 0.4): 3.23 % + 1.16 % = 4.40 % -> 4.5 %
-# Those presets were plain runs. The CI preset now extrapolates the load step (Richardson):
-# measured +1.60, +2.31, +1.46, +1.38 % (plain runs: -3.70, -4.23, -2.44, -4.36 % before the
-# step-control change, sy 200 nu 0.3 at -3.46 % after it). The tolerance is kept as above, not
-# re-fitted to the new numbers; it tightens once the paper preset is rerun with the same
-# methods and d_paper, d_coarse are measured again.
+#     (100, 0.3): 1.01 % + 0.59 % = 1.60 % -> 2.0 %
+#     (100, 0.4): 0.43 % + 1.87 % = 2.30 % -> 2.5 %
+#     (200, 0.3): 1.81 % + 0.35 % = 2.16 % -> 2.5 %
+#     (200, 0.4): 0.83 % + 0.55 % = 1.38 % -> 1.5 %
+# The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13). Before Richardson in
+# both presets the tolerances were 4.0, 4.5, 2.5, 4.5 % (plain paper preset 1.8-3.3 % low).
 TOLERANCE = {
-    (100.0, 0.3): 0.040,
-    (100.0, 0.4): 0.045,
+    (100.0, 0.3): 0.020,
+    (100.0, 0.4): 0.025,
     (200.0, 0.3): 0.025,
-    (200.0, 0.4): 0.045,
+    (200.0, 0.4): 0.015,
 }
 
 
