@@ -70,3 +70,14 @@ def test_fit_recovers_the_law_that_made_the_curves():
     assert fit.rms < 1e-6 * constant.rms
     got = fit.law
     assert (got.H0, got.q, got.c, got.m) == pytest.approx((LAW.H0, LAW.q, LAW.c, LAW.m), rel=1e-4)
+
+
+def test_ratio_is_undefined_when_the_constant_law_fits_exactly():
+    """A constant-H RMS of 0 (curves made by the constant law, as test_sweep's synthetic
+    ones): the ratio is NaN, not a division error, and the report prints n/a."""
+    from sphere_triax.analysis.geometric_hardness import GeometricFit
+
+    exact = GeometricFit(GeometricHardness(180.0), rms=0.0, rms_constant=0.0, n_points=10)
+    assert np.isnan(exact.rms_ratio)
+    usual = GeometricFit(GeometricHardness(180.0), rms=1.0, rms_constant=4.0, n_points=10)
+    assert usual.rms_ratio == 0.25

@@ -99,7 +99,8 @@ class GeometricFit:
 
     @property
     def rms_ratio(self) -> float:
-        return self.rms / self.rms_constant
+        """RMS over the constant law's; NaN when the constant law fits exactly (RMS 0)."""
+        return self.rms / self.rms_constant if self.rms_constant > 0 else float("nan")
 
 
 def fit_geometric_hardness(

@@ -162,7 +162,7 @@ def _geometric_dict(t: MaterialTable) -> dict[str, Any]:
         "rms_constant_H": g.rms_constant,
         "rms_ratio": g.rms_ratio,
         "n_points": g.n_points,
-        "halves_rms": g.rms_ratio <= 0.5,
+        "halves_rms": bool(g.rms_ratio <= 0.5),  # False when undefined (NaN)
     }
 
 
@@ -395,7 +395,7 @@ def geometric_markdown(result: Table1Result) -> list[str]:
         law = g.law
         lines.append(
             f"| {t.key[0]:g} | {t.key[1]:g} | {law.H0:.1f} | {law.q:.3f} | {law.c:.4f} "
-            f"| {law.m:.2f} | {g.rms:.2f} | {g.rms_constant:.2f} | {g.rms_ratio:.3f} "
+            f"| {law.m:.2f} | {g.rms:.2f} | {g.rms_constant:.2f} | {fmt(g.rms_ratio, '.3f')} "
             f"| {'yes' if g.rms_ratio <= 0.5 else 'no'} |"
         )
     return lines + [""]
