@@ -38,8 +38,13 @@ RUN mkdir -p /cache/fenics && chmod 1777 /cache /cache/fenics \
 
 WORKDIR /src
 COPY . /src
+# The commit the sources are from (the image has no .git): check.sh passes
+# --build-arg GIT_SHA="$(git rev-parse HEAD)"; output.git_sha reads it for run.json and the
+# batch manifest. Without it they say 'unknown'.
+ARG GIT_SHA=unknown
 # Offline: Debian's setuptools is the build backend (no build isolation, no index, no deps).
-RUN pip install -q --disable-pip-version-check --no-index --no-deps --no-build-isolation -e . \
+RUN printf '%s\n' "$GIT_SHA" > python/sphere_triax/GIT_SHA \
+    && pip install -q --disable-pip-version-check --no-index --no-deps --no-build-isolation -e . \
     && python -c 'import sphere_triax.compat as c, gmsh; print("DOLFINx", c.DOLFINX_VERSION, "gmsh", gmsh.__version__)'
 
 WORKDIR /data

@@ -47,8 +47,12 @@ if ! "$DOCKER" image inspect "$BASE" >/dev/null 2>&1; then
     rm -rf "$root"
 fi
 
-step "building $IMAGE from containers/Dockerfile"
-"$DOCKER" build -q --network host -f containers/Dockerfile -t "$IMAGE" . >/dev/null
+# The commit of this checkout, recorded in the image (which has no .git) for run.json and
+# the batch manifest; uncommitted changes are built too but not named by it.
+sha=$(git rev-parse HEAD 2>/dev/null) || sha=unknown
+step "building $IMAGE from containers/Dockerfile in $(pwd) (commit $sha)"
+"$DOCKER" build -q --network host --build-arg GIT_SHA="$sha" -f containers/Dockerfile \
+    -t "$IMAGE" . >/dev/null
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT INT TERM
@@ -88,11 +92,12 @@ if not diff <= rtol:
 EOF
 
 step "running the test suite in the container"
-# tests/analysis/test_table1.py reads the paper's values at this absolute path and skips
-# without them: mount it (read-only) where it exists, so that nothing is skipped for that.
-paper=/work/shared/paper
+# tests/analysis/test_table1.py reads the paper's values beside the checkout (../shared/paper,
+# /shared/paper for the image's /src) and skips without them: mount them there (read-only)
+# where they exist, so that nothing is skipped for that.
+paper=$(cd .. && pwd)/shared/paper
 paper_mount=
-[ -f "$paper/values.toml" ] && paper_mount="-v $paper:$paper:ro"
+[ -f "$paper/values.toml" ] && paper_mount="-v $paper:/shared/paper:ro"
 # shellcheck disable=SC2086  # paper_mount and PYTEST_ARGS are lists of words
 "$DOCKER" run --rm -v "$CACHE_VOLUME":/cache $paper_mount -w /src --entrypoint python3 \
     "$IMAGE" -m pytest -q -rs -p no:cacheprovider ${PYTEST_ARGS:-}

@@ -8,8 +8,10 @@ one rank's arrays."""
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -71,3 +73,90 @@ def mpirun() -> list[str]:
         if cand.exists():
             return [str(cand)]
     return ["mpirun"]
+
+
+@functools.cache
+def mpirun_is_openmpi() -> bool:
+    """Whether :func:`mpirun` is Open MPI's (the Debian image's 5.0, prterun) rather than
+    mpich's Hydra (the venv's): the two differ in what reaches the ranks (see below)."""
+    try:
+        out = subprocess.run([*mpirun(), "--version"], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return "Open MPI" in out.stdout + out.stderr
+
+
+#: Open MPI frames each message of its own between two lines of this (74 dashes).
+OPENMPI_FRAME = "-" * 74
+
+
+def ours(stderr: str) -> list[str]:
+    """The lines of ``stderr`` that our processes wrote. Open MPI's mpirun appends its own
+    framed report when a rank exits non-zero ('prterun detected that one or more processes
+    exited with non-zero status ...', the process name, 'Exit code: 2'), from one
+    :data:`OPENMPI_FRAME` line to the next: those blocks are dropped under Open MPI. Under
+    mpich nothing is dropped, so a test stays as strict there as before."""
+    lines = stderr.splitlines()
+    if not mpirun_is_openmpi():
+        return lines
+    kept, framed = [], False
+    for line in lines:
+        if line.strip() == OPENMPI_FRAME:
+            framed = not framed
+        elif not framed:
+            kept.append(line)
+    return kept
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every living process below ``pid`` (children, grandchildren, ...; from /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue  # ended meanwhile
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])  # field 4; the name may hold spaces
+        children.setdefault(ppid, []).append(int(entry.name))
+    found, todo = [], [pid]
+    while todo:
+        below = children.get(todo.pop(), [])
+        found += below
+        todo += below
+    return found
+
+
+def _send(pids, signum) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, signum)
+        except ProcessLookupError:
+            pass
+
+
+def kill_job(proc: subprocess.Popen, signum) -> None:
+    """``signum`` to mpirun and every process below it, as a scheduler kills a job (SLURM:
+    every process of its cgroup). Not os.killpg: Open MPI's mpirun puts each rank in a
+    process group of its own (and mpich's ranks are in sessions of their own), so the
+    launcher's group does not hold the ranks, and ranks outliving a killed Open MPI mpirun
+    keep running."""
+    _send([*_descendants(proc.pid), proc.pid], signum)
+
+
+def signal_ranks(proc: subprocess.Popen, signum) -> None:
+    """``signum`` to the ranks of the job that ``proc`` (mpirun) launched, and not to the
+    launcher: what srun does with a SIGTERM from SLURM. Open MPI's mpirun does not forward
+    SIGINT or SIGTERM (it sends the ranks SIGTERM, then SIGKILL about 0.2 s later, and exits
+    1), so there a clean stop has to reach the ranks themselves. The ranks are the
+    processes below mpirun that run this interpreter."""
+    exe = os.path.realpath(sys.executable)
+
+    def runs_python(pid):
+        try:
+            return os.path.realpath(f"/proc/{pid}/exe") == exe
+        except OSError:
+            return False
+
+    _send([pid for pid in _descendants(proc.pid) if runs_python(pid)], signum)

@@ -23,7 +23,14 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import make_shared_tmp, mpirun, on_every_rank
+from conftest import (
+    kill_job,
+    make_shared_tmp,
+    mpirun,
+    mpirun_is_openmpi,
+    on_every_rank,
+    signal_ranks,
+)
 from sphere_triax.batch import RUN_LOCK, job_name, load_batch
 from sphere_triax.cli import main
 from sphere_triax.scene import load_scene
@@ -250,7 +257,7 @@ def test_a_killed_batch_runs_only_its_unfinished_jobs_again(space):
     proc = _start_hanging(space, out)
     done = out / NAMES[0] / "run.json"
     mtime = done.stat().st_mtime_ns
-    os.killpg(proc.pid, signal.SIGKILL)
+    kill_job(proc, signal.SIGKILL)  # mpirun and every rank, as the scheduler kills a job
     proc.communicate(timeout=60)
     _wait_for_lock(out)
     before = _by_name(out)
@@ -275,15 +282,23 @@ def test_a_killed_batch_runs_only_its_unfinished_jobs_again(space):
 
 @pytest.mark.mpi
 @subprocess_only
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGUSR1])
 def test_a_signal_interrupts_the_running_jobs_and_a_rerun_resumes_them(space, signum):
-    """mpirun forwards SIGINT (Ctrl-C) and SIGTERM (SLURM's first word) to the ranks; the
+    """SIGINT (Ctrl-C), SIGTERM (SLURM's first word) or SIGUSR1 reaches the ranks; the
     running jobs stop at their last converged state, the pending one does not start, and
-    the rerun resumes the interrupted jobs from their checkpoints."""
+    the rerun resumes the interrupted jobs from their checkpoints. SIGUSR1 goes to mpirun,
+    which forwards it (both launchers). SIGINT and SIGTERM go to mpirun's process group
+    under mpich, whose mpirun forwards them; Open MPI's mpirun does not (it kills the ranks
+    0.2 s later: interrupt.py), so there they go to the ranks, as srun would send them."""
     name = signal.Signals(signum).name
     out = space / f"signal_{name}"
     proc = _start_hanging(space, out)
-    os.killpg(proc.pid, signum)
+    if signum == signal.SIGUSR1:
+        proc.send_signal(signum)
+    elif mpirun_is_openmpi():
+        signal_ranks(proc, signum)
+    else:
+        os.killpg(proc.pid, signum)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signum, stderr
     assert f"stopped by {name}: the same command continues" in stdout.splitlines()[-1]

@@ -12,7 +12,7 @@ import sys
 import pytest
 from mpi4py import MPI
 
-from conftest import mpirun
+from conftest import mpirun, ours
 from sphere_triax.scene import load_scene
 from sphere_triax.simulation import simulate
 
@@ -108,7 +108,7 @@ def test_failure_on_one_rank_ends_every_rank(workspace, fault, words):
 def test_unwritable_out_is_refused_on_every_rank_before_meshing(workspace):
     proc = _mpirun2(workspace, "-m", "sphere_triax.cli", "run", "s.toml", "--out", "afile/out")
     assert proc.returncode == 2
-    assert proc.stderr.splitlines() == [
+    assert ours(proc.stderr) == [
         "sphere-triax: error: --out afile/out: cannot write there (Not a directory)"
     ]
     assert proc.stdout == ""  # no step table: nothing was meshed or solved

@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import mpirun
+from conftest import mpirun, mpirun_is_openmpi, signal_ranks
 from sphere_triax.cli import main
 from sphere_triax.run_folder import can_resume, existing_results
 from sphere_triax.scene import load_scene
@@ -308,16 +308,23 @@ def test_a_signal_stops_newton_writes_the_state_and_the_resume_continues(workspa
     assert difference <= 1e-10, difference
 
 
-def test_sigterm_to_mpirun_stops_newton_on_both_ranks(workspace):
-    """mpirun forwards SIGTERM to its processes; each stops its Newton solve at the same
-    iteration (the allreduce in the SNES monitor) and the job ends with 143."""
-    out = workspace / "signal_2_ranks"
+@pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGUSR1, 138)])
+def test_a_signal_to_the_job_stops_newton_on_both_ranks(workspace, sig, status):
+    """The signal reaches both ranks; each stops its Newton solve at the same iteration (the
+    allreduce in the SNES monitor) and the job ends with 128 + the signal. SIGUSR1 goes to
+    mpirun, which forwards it (both launchers); SIGTERM too under mpich, whose mpirun
+    forwards it, but to the ranks under Open MPI, whose mpirun answers SIGTERM with SIGKILL
+    to the ranks about 0.2 s after a SIGTERM (interrupt.py): srun's way of sending it."""
+    out = workspace / f"signal_2_ranks_{sig.name}"
     proc, marker = _start_slow(workspace, out, pause=0.2, ranks=2)
     _wait_for(marker, proc)
-    proc.send_signal(signal.SIGTERM)
+    if sig == signal.SIGTERM and mpirun_is_openmpi():
+        signal_ranks(proc, sig)
+    else:
+        proc.send_signal(sig)
     _, err = proc.communicate(timeout=TIMEOUT)
-    assert proc.returncode == 143, err
-    assert err.count("wrapper: Newton stopped by signal 15") == 2, err
+    assert proc.returncode == status, err
+    assert err.count(f"wrapper: Newton stopped by signal {sig.value}") == 2, err
     assert "Traceback" not in err
     summary = json.loads((out / "run.json").read_text())
     assert summary["status"] == "interrupted" and summary["mpi_size"] == 2

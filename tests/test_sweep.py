@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import VENV_BIN, mpirun
+from conftest import VENV_BIN, mpirun, ours
 from sphere_triax import cli
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.front import RunResult, build_front, pareto_mask, plot_front, reference_for
@@ -301,7 +301,8 @@ def test_sweep_refuses_mpi_and_runs_a_point_on_two_ranks(sweep_dir, tmp_path):
     cmd = [*mpirun(), "-n", "2", exe, "study", str(sweep), "--out", str(tmp_path / "a")]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 2
-    assert p.stderr.strip().count("\n") == 0 and "start a sweep as one process" in p.stderr
+    lines = [ln for ln in ours(p.stderr) if ln.strip()]
+    assert len(lines) == 1 and "start a sweep as one process" in lines[0], p.stderr
     cmd = [exe, "study", str(sweep), "--out", str(tmp_path / "b"), "--np", "2",
            "--only", "fine/uniaxial", "-q"]  # fmt: skip
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

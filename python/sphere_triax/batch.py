@@ -11,7 +11,7 @@ job did. The scheduling is MPI's and SLURM's, not ours:
 A job that fails (Newton gives up, a Python exception on the ranks of its group) is marked
 ``failed`` with the reason and the batch goes on; an error that only some ranks of a group
 saw ends every process (MPI_Abort), since the others may wait in a collective call for ever.
-SIGINT and SIGTERM (interrupt.py) stop the running jobs at their last converged state on
+SIGINT, SIGTERM and SIGUSR1 (interrupt.py) stop the running jobs at their last converged state on
 every rank; they are marked ``interrupted`` and no further job starts. A rerun skips the
 done jobs (run.json ``completed`` for the same resolved scene), resumes the interrupted and
 killed ones from their checkpoints (run_folder.can_resume; from the start when there is

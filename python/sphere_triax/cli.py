@@ -15,8 +15,9 @@ Errors end every process with one line on stderr, never a traceback:
   exits 1. Under MPI, an error that may have happened on one rank only ends every rank with
   MPI_Abort, so no rank waits at a collective call for ever.
 
-SIGINT and SIGTERM stop a run at its last converged state on every rank, write it
-(run.json 'interrupted', the checkpoint) and exit 130 or 143, without a traceback.
+SIGINT, SIGTERM and SIGUSR1 stop a run at its last converged state on every rank, write it
+(run.json 'interrupted', the checkpoint) and exit 130, 143 or 138, without a traceback
+(under Open MPI's mpirun only SIGUSR1 reaches the ranks as such: interrupt.py).
 
 ``SPHERE_TRIAX_TRACEBACK=1`` adds the traceback of a failure (for developers).
 """

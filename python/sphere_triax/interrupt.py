@@ -1,11 +1,16 @@
-"""SIGINT and SIGTERM as a request to stop at the next converged state (no DOLFINx).
+"""SIGINT, SIGTERM and SIGUSR1 as a request to stop at the next converged state (no DOLFINx).
 
 A batch scheduler (SLURM) sends SIGTERM and, about 30 s later, SIGKILL; Ctrl-C sends SIGINT.
+SIGUSR1 is the stop that both launchers hand on: mpich's mpirun forwards SIGINT, SIGTERM and
+SIGUSR1 to every rank, but Open MPI's (5.0, prterun) forwards only SIGUSR1 (and SIGUSR2,
+SIGTSTP, SIGCONT, ...): on SIGINT or SIGTERM it sends the ranks SIGTERM and SIGKILL about
+0.2 s later, exits 1 and drops their output, so under Open MPI `kill -USR1 <mpirun>` (or
+SLURM's `--signal=USR1@120`) is the way to stop a job cleanly.
 The handler only records the signal: the load stepping and the SNES monitor ask
 :func:`collective` between sub-steps and at every Newton iteration, and since that is an
 allreduce, every rank stops at the same point even when only one of them got the signal.
 The run then writes its last converged state (curves, checkpoint, run.json 'interrupted')
-and exits with 128 + the signal number (130, 143). A second signal ends the process at
+and exits with 128 + the signal number (130, 143, 138). A second signal ends the process at
 once: every result file is written under a temporary name and renamed, so even that
 leaves the folder consistent (resume removes the stale temporaries).
 """
@@ -19,7 +24,7 @@ import sys
 
 from mpi4py import MPI
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
 
 _received = 0  # the first signal number received, 0 = none
 

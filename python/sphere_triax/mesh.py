@@ -16,7 +16,7 @@ import gmsh
 import numpy as np
 from mpi4py import MPI
 
-from sphere_triax import compat
+from sphere_triax import compat, interrupt
 from sphere_triax.scene import AXES, Scene
 
 CELL_TAGS = {"particle": 1}
@@ -88,8 +88,8 @@ def _pole_refinement(radius: float, scene: Scene) -> None:
 def _keep_signal_handlers():
     """gmsh.initialize puts SIGINT and SIGTERM back to the system default behind Python's
     back (so a SIGTERM would kill the run without writing its state: interrupt.py); this
-    installs Python's handlers again afterwards."""
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    installs Python's handlers again afterwards (for every signal interrupt.py handles)."""
+    handlers = {s: signal.getsignal(s) for s in interrupt.SIGNALS}
     try:
         yield
     finally:

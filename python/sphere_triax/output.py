@@ -105,7 +105,14 @@ def column_units(name: str) -> str:
     raise KeyError(f"column {name!r} is not in output.SCHEMA")
 
 
+#: The commit recorded beside the package where there is no git checkout: the Docker image
+#: writes it at build time (containers/Dockerfile, build argument GIT_SHA from check.sh).
+GIT_SHA_FILE = Path(__file__).parent / "GIT_SHA"
+
+
 def git_sha() -> str:
+    """The commit of the sources: git's HEAD, else the SHA recorded in :data:`GIT_SHA_FILE`
+    (an image has no .git), else 'unknown'."""
     try:
         out = subprocess.run(
             ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
@@ -116,7 +123,13 @@ def git_sha() -> str:
         )
         return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        recorded = GIT_SHA_FILE.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
         return "unknown"
+    is_sha = len(recorded) == 40 and all(c in "0123456789abcdef" for c in recorded)
+    return recorded if is_sha else "unknown"
 
 
 def records_to_columns(records, radius: float, fastest_axis: int) -> dict[str, np.ndarray]:

@@ -206,7 +206,9 @@ def markdown(result: Table1Result) -> str:
         rd = t.rel_diff()
         paper = t.paper or {}
         vr = "/".join(fmt(v.rms, ".2f") if v else "n/a" for v in (t.variant_fixed, t.variant_free))
-        rel = "n/a" if rd["H"] is None else f"{100 * rd['H']:+.2f} %"
+        # z: a difference that rounds to zero prints +0.00, whatever the sign of its noise
+        # (a fit exact to 1e-14 is -0.00 on one scipy and +0.00 on another)
+        rel = "n/a" if rd["H"] is None else f"{100 * rd['H']:+z.2f} %"
         lines.append(
             f"| {t.key[0]:g} | {t.key[1]:g} | {t.fit.H:.1f} | {fmt(paper.get('H'))} | {rel} "
             f"| {t.fit.rms:.2f} | {fmt(paper.get('rms'))} | {vr} "
@@ -228,14 +230,14 @@ def markdown(result: Table1Result) -> str:
         if t.paper:
             rd = t.rel_diff()
             lines.append(
-                f"- paper: H = {t.paper['H']:g} MPa ({100 * rd['H']:+.2f} %), "
-                f"RMS = {t.paper['rms']:g} N ({100 * rd['rms']:+.1f} %)"
+                f"- paper: H = {t.paper['H']:g} MPa ({100 * rd['H']:+z.2f} %), "
+                f"RMS = {t.paper['rms']:g} N ({100 * rd['rms']:+z.1f} %)"
             )
         fo, ex = t.fit_first_order, t.fit_exact
         lines.append(
             f"- consistency: first-order (Eq. 8) H = {fo.H:.3f} MPa, RMS = {fo.rms:.3f} N; "
             f"exact (Eq. 7) H = {ex.H:.3f} MPa, RMS = {ex.rms:.3f} N; "
-            f"difference {100 * (ex.H - fo.H) / fo.H:+.3f} % in H"
+            f"difference {100 * (ex.H - fo.H) / fo.H:+z.3f} % in H"
         )
         for label, v in (("MDR shape fixed", t.variant_fixed), ("shape free", t.variant_free)):
             if v is None:
