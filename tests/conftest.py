@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import gc
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -88,14 +89,19 @@ def mpirun_is_openmpi() -> bool:
 
 #: Open MPI frames each message of its own between two lines of this (74 dashes).
 OPENMPI_FRAME = "-" * 74
+#: and starts each log line of its runtime (PRRTE, PMIx) with "[host:pid] ", e.g.
+#: "[2ac7232730f7:00043] PMIX ERROR: PMIX_ERR_UNREACH in file ...pmix_server.c at line 3184"
+#: (seen when a rank exits 2 while the server still talks to it).
+OPENMPI_LOG_LINE = re.compile(r"\[[^\]\s]+:\d+\] ")
 
 
 def ours(stderr: str) -> list[str]:
     """The lines of ``stderr`` that our processes wrote. Open MPI's mpirun appends its own
     framed report when a rank exits non-zero ('prterun detected that one or more processes
     exited with non-zero status ...', the process name, 'Exit code: 2'), from one
-    :data:`OPENMPI_FRAME` line to the next: those blocks are dropped under Open MPI. Under
-    mpich nothing is dropped, so a test stays as strict there as before."""
+    :data:`OPENMPI_FRAME` line to the next, and its runtime may log a line of its own
+    (:data:`OPENMPI_LOG_LINE`): both are dropped under Open MPI. Under mpich nothing is
+    dropped, so a test stays as strict there as before."""
     lines = stderr.splitlines()
     if not mpirun_is_openmpi():
         return lines
@@ -103,7 +109,7 @@ def ours(stderr: str) -> list[str]:
     for line in lines:
         if line.strip() == OPENMPI_FRAME:
             framed = not framed
-        elif not framed:
+        elif not framed and not OPENMPI_LOG_LINE.match(line):
             kept.append(line)
     return kept
 
