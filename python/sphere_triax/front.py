@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from sphere_triax.files import atomic_write_text, umask_mode
+from sphere_triax.files import atomic_savefig, atomic_write_text, umask_mode
 from sphere_triax.scene import Scene
 from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, run_state
 
@@ -601,21 +601,8 @@ def plot_front(front: Front, path: Path | None = None):
         ax.legend(fontsize=7)
     fig.tight_layout()
     if path is not None:
-        _save_atomic(fig, Path(path))
+        atomic_savefig(fig, path)
     return fig
-
-
-def _save_atomic(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=150)
-        os.chmod(tmp, umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_front(sweep: Sweep, out: Path, command: str, results: Path | None = None):

@@ -143,13 +143,10 @@ def assumptions_markdown(title: str, rows: list[AssumptionRow]) -> str:
 def plot_assumptions(title: str, rows_by_run: dict[str, list[AssumptionRow]], out_png) -> Path:
     """One figure per material: A/S, (F/A)/H (wall means, with the walls' range as a band),
     R FEM / model and V/V0 (FEM symbols, model lines) against the strain."""
-    import os
-    import tempfile
-
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from sphere_triax.files import umask_mode
+    from sphere_triax.files import atomic_savefig
 
     fig = Figure(figsize=(9.0, 6.4))
     FigureCanvasAgg(fig)
@@ -193,15 +190,4 @@ def plot_assumptions(title: str, rows_by_run: dict[str, list[AssumptionRow]], ou
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{title}: the model's assumptions, measured (up to impingement)", fontsize=10)
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out_png.parent, prefix=f".{out_png.name}.", suffix=".png")
-    os.fchmod(fd, umask_mode())
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=130)
-        os.replace(tmp, out_png)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out_png
+    return atomic_savefig(fig, out_png, dpi=130)

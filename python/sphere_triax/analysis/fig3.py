@@ -6,15 +6,13 @@ matplotlib is imported only inside :func:`plot_fig3` (Agg canvas, no display nee
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sphere_triax.files import umask_mode
+from sphere_triax.files import atomic_savefig
 from sphere_triax.scene import AXES
 
 from .fits import Table1Result
@@ -183,16 +181,6 @@ def plot_fig3(
     ax.set_ylim(0.0, 1.25 * f_top)
     summary["strain_max"] = strain_max
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out_png.parent, prefix=f".{out_png.name}.", suffix=".png")
-    os.fchmod(fd, umask_mode())  # mkstemp makes 0600 files
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=150)
-        os.replace(tmp, out_png)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    out_png = atomic_savefig(fig, out_png)
     summary["path"] = out_png
     return jsonable(summary)
