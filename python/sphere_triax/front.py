@@ -430,6 +430,7 @@ def provenance(front: Front) -> dict[str, Any]:
             except (OSError, ValueError):
                 shas.add("unknown")
     dates = sorted(c["date"] for c in costs)
+    loads = [c["load_average_1min"] for c in costs if "load_average_1min" in c]
     return {
         "written": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         "written_on": f"{platform.node()} ({cpu_model()}, {os.cpu_count()} cores)",
@@ -438,6 +439,7 @@ def provenance(front: Front) -> dict[str, Any]:
         "dolfinx": sorted({c["dolfinx_version"] for c in costs}),
         "mpi_sizes": sorted({c["mpi_size"] for c in costs}),
         "git": sorted(shas),
+        "load_average_1min": [min(loads), max(loads)] if loads else [],
     }
 
 
@@ -455,6 +457,13 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         f"{', '.join(meta['dolfinx']) or '-'}; MPI processes per run: "
         f"{', '.join(map(str, meta['mpi_sizes'])) or '-'}; git {', '.join(meta['git']) or '-'}",
         f"- runs completed: {done} of {len(front.runs)}",
+        "- 1-minute load average at the end of the runs: "
+        + (
+            " to ".join(f"{x:.2f}" for x in meta["load_average_1min"])
+            if meta.get("load_average_1min")
+            else "not recorded"
+        )
+        + " (one process alone on the 2 cores: about 1)",
         "",
         f"Error: F / F_ref - 1 at strain {strains} for the moving wall with the largest |error| "
         "(a Richardson run: its extrapolated force); max = the largest |error| over those "

@@ -632,6 +632,9 @@ def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any
         "mpi_size": comm.size,
         "num_dofs": problem.num_dofs(),
         "machine": f"{platform.node()} ({cpu_model()}, {os.cpu_count()} cores)",
+        # 1-minute load average at the end of the run: a run timed while other jobs shared
+        # the cores shows it here (one process alone on an idle machine: about 1)
+        "load_average_1min": os.getloadavg()[0],
         "dolfinx_version": compat.DOLFINX_VERSION,
         "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
     }
