@@ -415,7 +415,7 @@ def _study_preset(args, comm) -> int:
     from mpi4py import MPI
 
     from sphere_triax import batch
-    from sphere_triax.study import study_scenes
+    from sphere_triax.study import preset_scenes
 
     where = f"study {args.preset}"
 
@@ -428,7 +428,7 @@ def _study_preset(args, comm) -> int:
                 f"{where}: --ranks-per-job {ranks} does not divide the {comm.size} MPI "
                 f"processes: start a multiple of {ranks} (mpirun -n {ranks}, ...)"
             )
-        jobs = batch.batch_of_scenes(study_scenes(args.preset), ranks)
+        jobs = batch.batch_of_scenes(preset_scenes(args.preset), ranks)
         try:
             return batch.plan_batch(
                 jobs,

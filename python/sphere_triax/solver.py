@@ -189,6 +189,8 @@ class ParticleProblem:
         #: seconds spent in: residual and Jacobian assembly, SNES solves (assembly + linear
         #: solves + line search), history updates; the linear solve is snes - the assemblies
         self.timings = dict.fromkeys(("residual", "jacobian", "snes", "history"), 0.0)
+        #: how often each was assembled (the line search adds residual evaluations)
+        self.evaluations = dict.fromkeys(("residual", "jacobian"), 0)
         self.options = petsc_options(scene, extra_options)
         self._make_snes()
 
@@ -304,6 +306,7 @@ class ParticleProblem:
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fem.petsc.set_bc(b, self.bcs, x, -1.0)
         self.timings["residual"] += time.perf_counter() - t0
+        self.evaluations["residual"] += 1
 
     def _assemble_jacobian(self, _snes, x, A, _P) -> None:
         t0 = time.perf_counter()
@@ -312,6 +315,7 @@ class ParticleProblem:
         fem.petsc.assemble_matrix(A, self.jacobian, self.bcs)
         A.assemble()
         self.timings["jacobian"] += time.perf_counter() - t0
+        self.evaluations["jacobian"] += 1
 
     # -- stepping -----------------------------------------------------------------------
     def set_time(self, t: float) -> None:

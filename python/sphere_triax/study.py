@@ -5,7 +5,10 @@ loadings with the fastest wall along x (documented in the README and in table1.m
 
     1:1:1, 1:1:0.5, 1:0.5:0.5, 1:1:0.25
 
-each run to one reported step past the strain at which the truncated-sphere model (at
+and, not fitted, the paper's unconfined uniaxial loading (the z wall pair alone, to strain
+0.3) for the RMS comparison (rms_definitions: "with uniaxial"; analysis.fits keeps the
+one-wall-pair runs out of the fit). The triaxial runs go to one reported step past the
+strain at which the truncated-sphere model (at
 H = 1.8 sy, close to every fitted H) reaches contact impingement: the fit uses no point
 beyond it, and deep in stage 4 the FE solve gets slow (sy = 200, nu = 0.4, 1:1:1 at 0.08 mm
 crawled for > 20 min past strain 0.2). ``MAX_FINAL_STRAIN`` only bounds the search: every
@@ -61,12 +64,13 @@ class Preset:
     strain_step: float  # reported increment, also the largest sub-step
     richardson: bool = False  # solver.richardson: the fit uses the extrapolated forces
     field_interval: int = 0
+    uniaxial: bool = False  # also the unconfined uniaxial runs (not fitted; RMS comparison)
 
 
 PRESETS = {
-    "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True),
-    "reference": Preset(mesh_size=0.08, strain_step=0.01),  # formerly "medium"
-    "paper": Preset(mesh_size=0.05, strain_step=0.01, richardson=True),
+    "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True, uniaxial=True),
+    "reference": Preset(mesh_size=0.08, strain_step=0.01, uniaxial=True),  # formerly "medium"
+    "paper": Preset(mesh_size=0.05, strain_step=0.01, richardson=True, uniaxial=True),
 }
 
 
@@ -99,7 +103,8 @@ def study_scenes(preset: str, materials=None, loadings=None) -> dict[str, Scene]
 
 
 #: The paper's unconfined uniaxial loading (Fig. 2a): the z wall pair alone, at rate 1. Not in
-#: LOADINGS; :func:`uniaxial_scenes` adds it to a study (Table 1's RMS with or without it).
+#: LOADINGS (not fitted: Table 1 fits the confined loadings); :func:`preset_scenes` adds it to
+#: the presets' studies for the RMS comparison (Table 1's RMS with or without it).
 UNIAXIAL_RATES = (0.0, 0.0, 1.0)
 UNIAXIAL_WALLS = ("z",)
 
@@ -132,6 +137,15 @@ def uniaxial_scenes(
         )
         for sy, nu in materials
     }
+
+
+def preset_scenes(preset: str) -> dict[str, Scene]:
+    """Every run of ``sphere-triax study PRESET``: the matrix, and the uniaxial runs when the
+    preset has them (4 + 16 runs for ci, reference and paper)."""
+    scenes = study_scenes(preset)
+    if PRESETS[preset].uniaxial:
+        scenes.update(uniaxial_scenes(preset))
+    return scenes
 
 
 def is_done(run_dir: Path, scene: Scene) -> bool:

@@ -46,3 +46,14 @@ def test_uniaxial_scenes_hook():
         assert scene.loading.final_strain == pytest.approx(MAX_FINAL_STRAIN)
         assert scene.loading.steps * PRESETS["ci"].strain_step == pytest.approx(MAX_FINAL_STRAIN)
         assert scene.mesh.size == PRESETS["ci"].mesh_size
+
+
+def test_presets_add_the_uniaxial_runs():
+    from sphere_triax.study import PRESETS, preset_scenes, study_scenes
+
+    for name in PRESETS:
+        scenes = preset_scenes(name)
+        uni = {k: s for k, s in scenes.items() if s.loading.walls == ("z",)}
+        assert len(scenes) == 20 and len(uni) == 4, name
+        assert set(scenes) - set(uni) == set(study_scenes(name))
+        assert {s.loading.final_strain for s in uni.values()} == {0.3}

@@ -175,7 +175,8 @@ def test_mixed_radius_or_young_in_one_material_is_rejected(tmp_path):
 
 def test_csv_only_minimal_columns_and_labels(tmp_path):
     run = write_run(tmp_path / "other_code", 100.0, 0.3, (1.0, 1.0, 0.5), 182.2, minimal=True)
-    uni = write_run(tmp_path / "uni", 100.0, 0.3, (0.0, 0.0, 1.0), 182.2, walls=["z"])
+    # the uniaxial run is made at another H: it must stay out of the table's fit
+    uni = write_run(tmp_path / "uni", 100.0, 0.3, (0.0, 0.0, 1.0), 150.0, walls=["z"])
     again = write_run(tmp_path / "again", 100.0, 0.3, (1.0, 1.0, 0.5), 182.2, minimal=True)
     assert not (run / "curves.h5").exists()
     g = collect_runs([run, uni, again])[(100.0, 0.3)]
@@ -190,9 +191,18 @@ def test_csv_only_minimal_columns_and_labels(tmp_path):
     res = table1([run, uni, again], n_bootstrap=0)
     t = res.material(100.0, 0.3)
     assert t.fit.H == pytest.approx(182.2, rel=REL_H)
-    # two distinct loadings -> two leave-one-loading-out refits, plus leave-one-run-out
-    assert [e["left_out"] for e in t.sensitivity["leave_one_out"]] == ["1:1:0.5", "0:0:1 (walls z)"]
-    assert len(t.sensitivity["leave_one_run_out"]) == 3
+    # the unconfined run is kept apart: one confined loading (no leave-one-loading-out),
+    # two runs of it (leave-one-run-out), and a refit over all three runs in between
+    assert t.material.loadings == ("1:1:0.5", "1:1:0.5")
+    assert t.unconfined.loadings == ("0:0:1 (walls z)",)
+    assert t.sensitivity["leave_one_out"] == []
+    assert len(t.sensitivity["leave_one_run_out"]) == 2
+    assert 150.0 < t.fit_with_unconfined.H < 182.2 * (1 - 1e-3)
+    # the 'with uniaxial' RMS adds the uniaxial residuals at the table's H: no longer 0
+    rows = {d["key"]: d for d in t.rms_definitions}
+    assert rows["contact/pooled/model_impingement/without"]["rms"] < 1e-6
+    assert rows["contact/pooled/model_impingement/with"]["rms"] > 1.0
+    assert rows["contact/pooled/model_impingement/with"]["n_runs"] == 3
 
 
 # ---------------------------------------------------------------------------- the table

@@ -67,7 +67,9 @@ def test_H_and_beta_recovered_from_run_folders(result):
     # the constant-H law past impingement is far off (or has no root) on these curves
     c = by_name["1:0.5:0.5"]["past"]["constant_H"]
     assert c["n_unsolved"] > 0 or c["max_rel_error"] > 0.05
-    assert "needs three wall pairs" in by_name["0:0:1 (walls z)"]["note"]
+    # the unconfined run is not a Table 1 run: kept apart, with no extension row
+    assert "0:0:1 (walls z)" not in by_name
+    assert t.unconfined.loadings == ("0:0:1 (walls z)",)
 
 
 def test_rms_definitions_with_and_without_the_uniaxial_run(result):

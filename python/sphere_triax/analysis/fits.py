@@ -1,6 +1,7 @@
-"""Table 1 fits: one constant hardness per material over all its loadings, with both
+"""Table 1 fits: one constant hardness per material over its confined loadings, with both
 consistency conditions, the strain-dependent variants, the model limit of every run and the
-sensitivity to the loading set.  Units: mm, N, MPa.
+sensitivity to the loading set.  Units: mm, N, MPa.  Unconfined runs (one wall pair: the
+paper's uniaxial loading) are kept apart: see :func:`table1`.
 
 Fitting range (as in the paper, "the entire deformation range prior to contact impingement"):
 all contacts that are active (in the model, or carrying FEM force) of all loadings of a
@@ -70,6 +71,10 @@ class MaterialTable:
     geometric_error: str | None = None
     #: the model's assumptions measured per run (assumptions.py; runs with the columns)
     assumptions: dict[str, list[AssumptionRow]] = field(default_factory=dict)
+    #: the material's unconfined (one wall pair) runs, left out of the fit when confined runs
+    #: exist, and H refitted over both (the paper "also investigated" uniaxial loadings)
+    unconfined: MaterialRuns | None = None
+    fit_with_unconfined: HardnessFit | None = None
 
     @property
     def key(self) -> MaterialKey:
@@ -142,7 +147,12 @@ def table1(
     max_strain: float | None = None,
     fit_variants: bool = True,
 ) -> Table1Result:
-    """Fit Table 1: one constant hardness per material over all its loadings.
+    """Fit Table 1: one constant hardness per material over all its confined loadings.
+
+    A material's unconfined runs (one wall pair, e.g. uniaxial) are left out of the fit
+    when it also has confined runs; they enter the RMS definitions "with uniaxial" and a
+    refit of H over all runs (``fit_with_unconfined``).  With only unconfined runs, those
+    are fitted.
 
     ``loading_sets``: optional alternative sets of loading labels (a mapping label -> labels,
     or a list of label lists) on which H is refitted in addition to the leave-one-loading-out
@@ -163,8 +173,9 @@ def table1(
         )
     kw = {"max_strain": max_strain}
     tables = []
-    for key, mat in groups.items():
+    for key, mat_all in groups.items():
         ctx = f"material sy={key[0]:g} MPa, nu={key[1]:g}"
+        mat, unconfined = mat_all.split_unconfined()
         try:
             fits = {
                 mode: fit_hardness(
@@ -195,6 +206,14 @@ def table1(
             geometric = fit_geometric_hardness(mat.runs, mat.R0, mat.kappa, main)
         except (ValueError, RuntimeError) as e:
             geometric_error = str(e)
+        with_unconfined = None
+        if unconfined is not None:
+            try:
+                with_unconfined = fit_hardness(
+                    mat_all.runs, mat.R0, mat.kappa, consistency=consistency, n_bootstrap=0, **kw
+                )
+            except ValueError as e:
+                raise ValueError(f"{ctx}, with the unconfined runs: {e}") from e
         fitted = np.concatenate(
             [r.strain(mat.R0)[m.any(axis=1)] for r, m in zip(mat.runs, main.masks, strict=True)]
         )
@@ -211,11 +230,13 @@ def table1(
                 limits=limits,
                 fitted_strain_max=float(fitted.max()) if fitted.size else 0.0,
                 paper=paper_reference(*key),
-                rms_definitions=material_rms_definitions(mat, main),
+                rms_definitions=material_rms_definitions(mat, main, unconfined=unconfined),
                 extension=material_extension(mat, main.H, consistency),
                 geometric=geometric,
                 geometric_error=geometric_error,
                 assumptions=_assumptions(mat, main.H),
+                unconfined=unconfined,
+                fit_with_unconfined=with_unconfined,
             )
         )
     options = {

@@ -142,6 +142,7 @@ def material_dict(t: MaterialTable) -> dict[str, Any]:
                 "strain_min_model_limit": t.validity_strain_min,
                 "strain_max_fitted": t.fitted_strain_max,
             },
+            "unconfined": _unconfined_dict(t),
             "past_impingement": t.extension,
             "geometric_hardness": _geometric_dict(t),
             "assumptions": {
@@ -149,6 +150,26 @@ def material_dict(t: MaterialTable) -> dict[str, Any]:
             },
         }
     )
+
+
+def _unconfined_dict(t: MaterialTable) -> dict[str, Any] | None:
+    """The unconfined runs left out of the fit, and H refitted with them."""
+    if t.unconfined is None:
+        return None
+    w = t.fit_with_unconfined
+    out: dict[str, Any] = {
+        "runs": [str(p) for p in t.unconfined.run_dirs],
+        "loadings": list(t.unconfined.loadings),
+    }
+    if w is not None:
+        out["refit_with_them"] = {
+            "H": w.H,
+            "rms": w.rms,
+            "n_points": w.n_points,
+            "H_rel_diff_to_table": (w.H - t.fit.H) / t.fit.H,
+            "H_rel_diff_to_paper": None if t.paper is None else (w.H - t.paper["H"]) / t.paper["H"],
+        }
+    return out
 
 
 def _geometric_dict(t: MaterialTable) -> dict[str, Any]:
@@ -334,6 +355,9 @@ def rms_markdown(result: Table1Result) -> list[str]:
         "patches meeting (needs the curve columns A_x, A_y, A_z), FEM onset of stage 4 "
         "(stages.json), the whole curve. Uniaxial: runs with the z wall pair only.",
         "",
+    ]
+    lines += _unconfined_lines(result)
+    lines += [
         f"Reproduces the paper (ours / paper within 1 +- {tol:.1f} % in every row): "
         + (", ".join(repro) if repro else f"**none** of the {len(by_key)} definitions")
         + ".",
@@ -368,6 +392,33 @@ def rms_markdown(result: Table1Result) -> list[str]:
         "table1.json, rms_definitions.rows.",
         "",
     ]
+    return lines
+
+
+def _unconfined_lines(result: Table1Result) -> list[str]:
+    """How the uniaxial runs (kept out of the fit) would move H if they were fitted too."""
+    rows = [t for t in result.materials if t.fit_with_unconfined is not None]
+    if not rows:
+        return [
+            "No uniaxial runs in this study: the 'with uniaxial' definitions are n/a.",
+            "",
+        ]
+    lines = [
+        "The uniaxial runs are not in the fit of the table above (a fit of the multi-contact "
+        "model to confined loadings); the 'with uniaxial' definitions add their residuals at "
+        "the same H. Refitted over the confined and the uniaxial runs, H would be:",
+        "",
+        "| sy (MPa) | nu | H table (MPa) | H with uniaxial (MPa) | change | vs paper | RMS (N) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for t in rows:
+        w = t.fit_with_unconfined
+        paper = None if t.paper is None else (w.H - t.paper["H"]) / t.paper["H"]
+        lines.append(
+            f"| {t.key[0]:g} | {t.key[1]:g} | {t.fit.H:.1f} | {w.H:.1f} "
+            f"| {fmt_pct((w.H - t.fit.H) / t.fit.H)} | {fmt_pct(paper)} | {w.rms:.2f} |"
+        )
+    lines.append("")
     return lines
 
 

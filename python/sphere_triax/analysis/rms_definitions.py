@@ -50,12 +50,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from .hardness_fit import HardnessFit, predict_forces
+from .hardness_fit import HardnessFit, fit_points, predict_forces
 from .paper import paper_reference
 from .runs import MaterialRuns
 from .stages import read_stages, step_stages
@@ -181,10 +181,36 @@ def _stat(pairs, counting):
 
 
 def material_rms_definitions(
-    mat: MaterialRuns, fit: HardnessFit, force_tol: float = 0.0
+    mat: MaterialRuns,
+    fit: HardnessFit,
+    force_tol: float = 0.0,
+    unconfined: MaterialRuns | None = None,
 ) -> list[dict[str, Any]]:
     """Every candidate definition for one material at the fitted H: one dict per definition
-    (key, the four choices, rms in N or None, n_points, n_steps, n_runs, n_unsolved, note)."""
+    (key, the four choices, rms in N or None, n_points, n_steps, n_runs, n_unsolved, note).
+
+    ``mat``: the runs ``fit`` was made on (its masks are the model-impingement range);
+    ``unconfined``: the material's one-wall-pair runs that the fit left out, if any, added for
+    the "with uniaxial" definitions at the same H (their model-impingement range is every
+    step where the model has a root: one contact never impinges)."""
+    fit_masks = list(fit.masks)
+    if unconfined is not None and unconfined.runs:
+        fit_masks += [
+            fit_points(
+                run,
+                predict_forces(run, mat.R0, mat.kappa, fit.H, fit.consistency),
+                mat.R0,
+                fit.max_strain,
+                force_tol,
+            )
+            for run in unconfined.runs
+        ]
+        mat = replace(
+            mat,
+            runs=mat.runs + unconfined.runs,
+            loadings=mat.loadings + unconfined.loadings,
+            run_dirs=mat.run_dirs + unconfined.run_dirs,
+        )
     residuals, base, unsolved = [], [], []
     for run in mat.runs:
         sol = predict_forces(run, mat.R0, mat.kappa, fit.H, fit.consistency)
@@ -197,7 +223,7 @@ def material_rms_definitions(
     rows = []
     for rng in RANGES:
         if rng == "model_impingement":
-            masks, n_out, note = list(fit.masks), [0] * len(mat.runs), ""
+            masks, n_out, note = fit_masks, [0] * len(mat.runs), ""
         else:
             windows, note = _range_windows(mat, rng)
             masks, n_out = [], [0] * len(mat.runs)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +65,26 @@ class MaterialRuns:
     @property
     def key(self) -> MaterialKey:
         return (self.yield_stress, self.poisson)
+
+    def subset(self, keep: Sequence[bool]) -> MaterialRuns:
+        """The same material with only the runs where ``keep`` is true (in order)."""
+        return replace(
+            self,
+            runs=tuple(r for r, k in zip(self.runs, keep, strict=True) if k),
+            loadings=tuple(lab for lab, k in zip(self.loadings, keep, strict=True) if k),
+            run_dirs=tuple(f for f, k in zip(self.run_dirs, keep, strict=True) if k),
+        )
+
+    def split_unconfined(self) -> tuple[MaterialRuns, MaterialRuns | None]:
+        """(confined, unconfined): the runs with two or more wall pairs, and those with one
+        (the paper's unconfined uniaxial loading), or (self, None) when one kind is absent.
+
+        Table 1 is a fit of the multi-contact model to confined loadings; the paper also ran
+        unconfined uniaxial loadings, which the RMS comparison can add (rms_definitions)."""
+        single = [int(r.walls.sum()) == 1 for r in self.runs]
+        if all(single) or not any(single):
+            return self, None
+        return self.subset([not s for s in single]), self.subset(single)
 
 
 def collect_runs(run_dirs: Iterable[str | Path]) -> dict[MaterialKey, MaterialRuns]:
