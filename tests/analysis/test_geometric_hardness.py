@@ -25,7 +25,7 @@ from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 
 R0 = 0.5
 KAPPA = float(bulk_modulus(1.0e4, 0.3))
-LAW = GeometricHardness(H0=140.0, q=0.4, c=0.02, m=4.0)
+LAW = GeometricHardness(H0=140.0, q=0.4, c=0.02, m=4.0, x0=0.15)
 LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
 
 
@@ -51,7 +51,7 @@ def test_state_satisfies_consistency_with_independent_geometry(rates):
 
 def test_no_size_and_no_overlap_is_the_constant_law():
     d = _path((1.0, 1.0, 0.5), np.linspace(0.01, 0.15, 8))
-    geometric = geometric_response(d, [True] * 3, R0, GeometricHardness(180.0, 0, 0, 2), KAPPA)
+    geometric = geometric_response(d, [True] * 3, R0, GeometricHardness(180.0, 0, 0, 2, 0), KAPPA)
     constant = wall_response(d, [True] * 3, R0, 180.0, KAPPA)
     assert np.allclose(geometric.forces, constant.forces, rtol=1e-12, atol=0.0)
 
@@ -69,7 +69,9 @@ def test_fit_recovers_the_law_that_made_the_curves():
     assert constant.rms > 0.5  # the constant law cannot follow these curves
     assert fit.rms < 1e-6 * constant.rms
     got = fit.law
-    assert (got.H0, got.q, got.c, got.m) == pytest.approx((LAW.H0, LAW.q, LAW.c, LAW.m), rel=1e-4)
+    assert (got.H0, got.q, got.c, got.m, got.x0) == pytest.approx(
+        (LAW.H0, LAW.q, LAW.c, LAW.m, LAW.x0), rel=1e-4
+    )
 
 
 def test_ratio_is_undefined_when_the_constant_law_fits_exactly():
@@ -81,3 +83,15 @@ def test_ratio_is_undefined_when_the_constant_law_fits_exactly():
     assert np.isnan(exact.rms_ratio)
     usual = GeometricFit(GeometricHardness(180.0), rms=1.0, rms_constant=4.0, n_points=10)
     assert usual.rms_ratio == 0.25
+
+
+def test_onset_factor_softens_only_small_contacts():
+    """tanh(a / (x0 R)): a contact far below x0 R is softer in proportion to its size, one
+    far above is not touched (against the same law without the factor)."""
+    r = np.array([[0.4999, 0.3, 0.45]])  # a/R ~ 0.02, 0.8, 0.44 at R = 0.5
+    R = np.array([0.5])
+    with_onset = GeometricHardness(180.0, 0.2, 0.01, 3.0, x0=0.15)(r, R)[0]
+    without = GeometricHardness(180.0, 0.2, 0.01, 3.0)(r, R)[0]
+    a = np.sqrt(0.25 - r[0] ** 2) / 0.5
+    assert with_onset / without == pytest.approx(np.tanh(a / 0.15), rel=1e-12)
+    assert with_onset[0] / without[0] < 0.15 and with_onset[1] / without[1] > 0.999

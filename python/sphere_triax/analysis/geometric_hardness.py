@@ -8,13 +8,21 @@ the plastic zones that the paper names as the reason for coalescence. Per contac
 
 .. math::
 
-    H_i = H_0 \, (a_i / R)^{-q} \, \bigl(1 + c\,\omega_i^{m}\bigr), \qquad
+    H_i = H_0 \, (a_i / R)^{-q} \, \tanh\bigl(a_i / (x_0 R)\bigr) \,
+          \bigl(1 + c\,\omega_i^{m}\bigr), \qquad
     \omega_i = \sum_{j \ne i} (a_j / r_i)^2,
 
 with a_i = sqrt(R^2 - r_i^2) the radius of contact disc i, and r_i its distance from the
 centre: a_j / r_i -> 1 as the disc of a neighbouring wall j reaches the plane of wall i
-(impingement), so omega measures how close the neighbours' plastic zones have come. Four
-parameters (H_0, q, c, m); q = c = 0 is the paper's constant H.
+(impingement), so omega measures how close the neighbours' plastic zones have come. The
+tanh is the onset of full plasticity: a small contact is elastic-plastic, its mean pressure
+grows with a (linearly in the Hertz regime, logarithmically in Johnson's cavity model),
+which the constant law misses most for E / sy = 50 (sy 200: at strain 0.01 the FEM force
+is half the constant law's).  Five parameters (H_0, q, c, m, x_0); x_0 = 0 leaves the
+tanh out (a factor 1), and q = c = x_0 = 0 is the paper's constant H.  Measured on the
+paper preset's curves (benchmarks/results/table1_presets.md): the tanh takes the RMS
+ratio to the constant law from 0.494 / 0.463 / 0.634 / 0.603 to 0.460 / 0.431 / 0.575 /
+0.541; a further term in the neighbours' size ratio a_j / a_i was tried and fitted to 0.
 
 H_i depends on R and R on the H_i (volume consistency, Eqs. 5-8 with per-contact H): a
 fixed point, R from R0, converged when R changes by < 1e-12 R0 (3-5 passes: H enters R
@@ -46,6 +54,7 @@ class GeometricHardness:
     q: float = 0.0  # size exponent
     c: float = 0.0  # overlap amplitude
     m: float = 2.0  # overlap exponent
+    x0: float = 0.0  # onset of full plasticity at a / R ~ x0 (0: no onset factor)
 
     def __call__(self, r: np.ndarray, R: np.ndarray) -> np.ndarray:
         """Per-contact hardness for per-axis distances r (..., 3) and radius R (...)."""
@@ -59,7 +68,10 @@ class GeometricHardness:
                 for j in range(3):
                     if i != j:
                         omega[..., i] += np.where(finite[..., i], (a[..., j] / r[..., i]) ** 2, 0.0)
-            size = np.maximum(a / R, 1e-3) ** (-self.q)
+            x = np.maximum(a / R, 1e-3)
+            size = x ** (-self.q)
+            if self.x0 > 0.0:
+                size = size * np.tanh(x / self.x0)
         return self.H0 * size * (1.0 + self.c * omega**self.m)
 
 
@@ -106,7 +118,7 @@ class GeometricFit:
 def fit_geometric_hardness(
     runs: Sequence[Run], R0: float, kappa: float, constant: HardnessFit
 ) -> GeometricFit:
-    """Least squares of the four parameters on the constant-H fit's own points (its masks:
+    """Least squares of the five parameters on the constant-H fit's own points (its masks:
     before the model's impingement, active contacts), so that the two RMS compare alike."""
     runs = list(runs)
     masks = [np.asarray(m, bool) for m in constant.masks]
@@ -120,9 +132,11 @@ def fit_geometric_hardness(
         res = np.concatenate(out)
         return np.where(np.isfinite(res), res, 1e3)  # a state without a root: far off
 
-    start = [constant.H, 0.1, 0.05, 2.0]
-    bounds = ([0.0, -3.0, 0.0, 0.5], [20.0 * constant.H, 3.0, 10.0, 8.0])
-    sol = least_squares(residuals, start, bounds=bounds, x_scale=[constant.H, 0.1, 0.05, 1.0])
+    # start: the shape the paper preset's four materials fit to (q ~ 0.4-0.5, m ~ 3.5-4,
+    # x0 ~ 0.15-0.2); a start at q = c = 0 stalls on the flat m direction
+    start = [constant.H, 0.3, 0.03, 3.0, 0.15]
+    bounds = ([0.0, -3.0, 0.0, 0.5, 1e-3], [20.0 * constant.H, 3.0, 10.0, 8.0, 5.0])
+    sol = least_squares(residuals, start, bounds=bounds, x_scale=[constant.H, 0.1, 0.05, 1.0, 0.1])
     return GeometricFit(
         law=GeometricHardness(*map(float, sol.x)),
         rms=float(np.sqrt(np.mean(sol.fun**2))),
