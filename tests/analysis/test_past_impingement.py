@@ -12,7 +12,18 @@ Truths used here, none made by the module under test:
 import independent_model as ref
 import numpy as np
 import pytest
-from extended_reference import BETA_TRUE, H_TRUE, KAPPA, R0, STRAINS, V0, synthetic_run
+from extended_reference import (
+    BETA_TRUE,
+    GAMMA_TRUE,
+    H_TRUE,
+    KAPPA,
+    R0,
+    SHEAR,
+    STRAINS,
+    V0,
+    YIELD,
+    synthetic_run,
+)
 from scipy.optimize import brentq
 
 from sphere_triax.analysis import past_impingement as pi
@@ -112,6 +123,49 @@ def test_fit_recovers_H_and_beta_together(synthetic):
     assert fit.H == pytest.approx(H_TRUE, rel=1e-6)
     assert fit.beta == pytest.approx(BETA_TRUE, rel=1e-5)
     assert fit.rel_rms < 1e-7
+
+
+# --------------------------------------------------- the deviator of the flowing box (d)
+LOADS = ((1, 1, 1), (1, 1, 0.5), (1, 0.5, 0.5), (1, 1, 0.25))
+
+
+@pytest.fixture(scope="module")
+def with_deviator():
+    return [synthetic_run(L, H_TRUE, BETA_TRUE, STRAINS, GAMMA_TRUE, SHEAR, YIELD) for L in LOADS]
+
+
+def test_fit_recovers_beta_and_gamma(with_deviator):
+    fit = pi.fit_extended(with_deviator, R0, KAPPA, H_TRUE, yield_stress=YIELD, shear_modulus=SHEAR)
+    assert fit.beta == pytest.approx(BETA_TRUE, rel=1e-5)
+    assert fit.gamma == pytest.approx(GAMMA_TRUE, rel=1e-4)
+    assert fit.max_rel_error_past < 1e-7
+
+
+def test_the_deviator_splits_the_filled_box_by_the_yield_stress(with_deviator):
+    """Deep in the filled box (J_box ~ 0.5), on 1:1:0.5: the faces' tractions differ by
+    the von Mises bound, t_x - t_z = sqrt(2/3) sy (n_x - n_z) / J with n = (1, 1, -2) /
+    sqrt(6), i.e. sy / J (hand: sqrt(2/3) * 3 / sqrt(6) = 1), while without (d) they are
+    equal; 1:1:1 has no deviator at all."""
+    run = with_deviator[1]
+    ext = pi.extended_response(
+        run.d, run.walls, R0, H_TRUE, KAPPA, BETA_TRUE, "first_order", YIELD,
+        GAMMA_TRUE * SHEAR,
+    )  # fmt: skip
+    r = R0 - run.d[-1]
+    faces = 4 * np.array([r[1] * r[2], r[0] * r[2], r[0] * r[1]])
+    J = ext.J[-1]
+    assert ext.phi[-1] == pytest.approx(1.0, abs=1e-6)
+    t = ext.forces[-1] / faces
+    assert t[0] - t[2] == pytest.approx(YIELD / J, rel=1e-3)
+    plain = pi.extended_response(run.d, run.walls, R0, H_TRUE, KAPPA, BETA_TRUE)
+    t0 = plain.forces[-1] / faces
+    assert abs(t0[0] - t0[2]) < 1e-3 * YIELD
+    cube = with_deviator[0]
+    both = [
+        pi.extended_response(cube.d, cube.walls, R0, H_TRUE, KAPPA, BETA_TRUE, "first_order", *dev)
+        for dev in ((YIELD, GAMMA_TRUE * SHEAR), (None, None))
+    ]
+    assert np.allclose(both[0].forces, both[1].forces, rtol=1e-12, equal_nan=True)
 
 
 def test_a_wrong_beta_misses_the_curve(synthetic):

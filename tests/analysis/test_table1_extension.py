@@ -2,14 +2,25 @@
 (fits, table1.json/md, DEM files). Units: mm, N, MPa.
 
 The four Table 1 loadings are FEM-like curves made without the package (extended_reference:
-ball-in-box reference before impingement, Eqs. a-c after, at H = 182.2 MPa, beta = 0.45);
+ball-in-box reference before impingement, Eqs. a-d after, at H = 182.2 MPa, beta = 0.45,
+gamma = 0.3);
 a uniaxial run (walls z only, the paper's unconfined loading) joins them."""
 
 import json
 
 import numpy as np
 import pytest
-from extended_reference import BETA_TRUE, H_TRUE, KAPPA, R0, STRAINS, synthetic_run
+from extended_reference import (
+    BETA_TRUE,
+    GAMMA_TRUE,
+    H_TRUE,
+    KAPPA,
+    R0,
+    SHEAR,
+    STRAINS,
+    YIELD,
+    synthetic_run,
+)
 
 from sphere_triax.analysis.dem import write_dem_parameters
 from sphere_triax.analysis.fits import table1
@@ -45,7 +56,9 @@ def result(tmp_path_factory):
     root = tmp_path_factory.mktemp("t1ext")
     dirs = []
     for rates in LOADINGS:
-        run = synthetic_run(rates, H_TRUE, BETA_TRUE, np.concatenate([[0.0], STRAINS]))
+        run = synthetic_run(
+            rates, H_TRUE, BETA_TRUE, np.concatenate([[0.0], STRAINS]), GAMMA_TRUE, SHEAR, YIELD
+        )
         name = "-".join(f"{v:g}" for v in rates)
         dirs.append(write_folder(root / name, rates, "xyz", run.d, run.F))
     d = np.concatenate([[0.0], STRAINS])[:, None] * R0 * np.array([0.0, 0.0, 1.0])
@@ -61,6 +74,7 @@ def test_H_and_beta_recovered_from_run_folders(result):
     t = res.material(100.0, 0.3)
     assert t.fit.H == pytest.approx(H_TRUE, rel=1e-7)
     assert t.extension["beta"] == pytest.approx(BETA_TRUE, rel=1e-5)
+    assert t.extension["gamma"] == pytest.approx(GAMMA_TRUE, rel=1e-4)
     assert t.extension["target_met"] is True  # the synthetic curve is the law itself
     by_name = {r["name"]: r for r in t.extension["runs"]}
     assert by_name["1:1:1"]["n_past_steps"] >= 5

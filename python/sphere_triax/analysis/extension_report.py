@@ -53,12 +53,24 @@ def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[st
     """beta and the per-loading, per-stage comparison of one material (see module docstring)."""
     out: dict[str, Any] = {"H": H, "target_max_rel_error": TARGET_REL_ERROR}
     closed = [r for r in mat.runs if r.walls.all()]
+    shear = mat.young / (2.0 * (1.0 + mat.poisson))  # G, MPa
+    gamma = None
     try:
-        fit = fit_extended(closed, mat.R0, mat.kappa, H, consistency=consistency)
-        beta = fit.beta
+        fit = fit_extended(
+            closed,
+            mat.R0,
+            mat.kappa,
+            H,
+            consistency=consistency,
+            yield_stress=mat.yield_stress,
+            shear_modulus=shear,
+        )
+        beta, gamma = fit.beta, fit.gamma
         out.update(
             beta=fit.beta,
             beta_stderr=fit.stderr["beta"],
+            gamma=fit.gamma,
+            gamma_stderr=fit.stderr.get("gamma"),
             n_points_past=fit.n_points_past,
             rel_rms_past=fit.rel_rms_past,
             max_rel_error_past=fit.max_rel_error_past,
@@ -82,7 +94,17 @@ def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[st
             )
             runs.append(entry)
             continue
-        ext = extended_response(run.d, run.walls, mat.R0, H, mat.kappa, beta, consistency)
+        ext = extended_response(
+            run.d,
+            run.walls,
+            mat.R0,
+            H,
+            mat.kappa,
+            beta,
+            consistency,
+            mat.yield_stress,
+            None if gamma is None else gamma * shear,
+        )
         entry["impingement_strain"] = ext.limit["strain"]
         past = ext.past[:, None] & touching
         entry["n_past_steps"] = int(ext.past.sum())

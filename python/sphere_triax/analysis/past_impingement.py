@@ -42,11 +42,16 @@ starts from the paper's law at impingement and ends on the bulk asymptote of the
    impingement, lies 30-140 MPa above the paper's law while V is still 1-5 % below V_box.
    beta is dimensionless; it is a fit parameter (:func:`fit_extended`).
 
-   Left out: the deviatoric stress of the flowing, filled box, t_i = P - s_ii with
-   |s| <= sqrt(2/3) sy, at most (2/3) sy / P relative (2 % at J = 0.66 for sy = 100 MPa,
-   more just after the fill).  On the ci runs the force split moves towards 1/3, not
-   towards the deviatoric split (which doubles the error there): to be checked on runs that
-   go deeper into stage 4.
+4. The deviator (optional: :func:`box_deviator`).  A filled box that is squeezed at
+   unequal strain rates flows plastically: its faces carry t_i = P + s_i with the deviator
+   s on the yield surface, |s| = sqrt(2/3) sy, along dev(de) (associated flow), so that
+   the filled split is w_i = 1/3 + s_i / (3 P)                                  (d)
+   (the virial sum is unchanged: s is traceless).  On the stage-4 runs (benchmarks/stage4,
+   1:1:0.5 and 1:1:0.25 at strain 0.28-0.30) it takes the slow wall from +5-6 % to
+   within 1 %, where a split of 1/3 cannot.  The FEM reaches the full deviator only about
+   two steps of 0.02 after the box fills, so s builds up from the fill with the box's
+   strain at a stiffness gamma G (elastic build-up would be gamma = 1, which overshoots the
+   first filled steps): gamma is the law's second parameter, fitted with beta.
 
 History and range: the law past impingement depends on the state at impingement (r_imp),
 recorded once along a loading path and never re-entered (loading only; unloading is outside
@@ -190,13 +195,55 @@ def _void_J(J_box, state, kappa, H, beta):
     return np.where(todo & ok, J, np.nan)
 
 
+def box_deviator(
+    r: ArrayLike,
+    phi: ArrayLike,
+    shear_modulus: float,
+    yield_stress: float,
+    J: ArrayLike,
+    yield_measure: str = "kirchhoff",
+) -> np.ndarray:
+    """Deviatoric traction s_i (steps, 3), MPa, of the box along a path past impingement (d).
+
+    ``r`` (steps, 3): half-widths of consecutive steps, the first at impingement; ``phi``
+    and ``J`` (steps,) from (a).  The deviator builds up elastically with the box's
+    logarithmic strain increments de_i = ln(r_i,prev / r_i), counted in proportion to the
+    fill (the mean phi of the increment: a box with open edges does not confine), and is
+    capped at the yield radius: s = 2 G dev(e) min(1, sqrt(2/3) sigma_y / |2 G dev(e)|),
+    compression positive (the faster axis carries more).  sigma_y bounds the Kirchhoff
+    stress J sigma (material.py's default: sigma_y / J in Cauchy terms) or the Cauchy one.
+    Zero for equal strain rates (1:1:1).  Path-dependent: loading only, like the rest of
+    the law past impingement.
+    """
+    r = np.asarray(r, float)
+    phi = np.asarray(phi, float)
+    de = np.zeros_like(r)
+    de[1:] = np.log(r[:-1] / r[1:]) * (0.5 * (phi[:-1] + phi[1:]))[:, None]
+    e = np.cumsum(de, axis=0)
+    trial = 2.0 * shear_modulus * (e - e.mean(axis=-1, keepdims=True))
+    radius = np.sqrt(2.0 / 3.0) * yield_stress
+    if yield_measure == "kirchhoff":
+        radius = radius / np.asarray(J, float)
+    norm = np.linalg.norm(trial, axis=-1)
+    scale = np.minimum(1.0, np.divide(radius, norm, out=np.ones_like(norm), where=norm > 0.0))
+    return trial * scale[:, None]
+
+
 def extended_forces(
-    r: ArrayLike, state: ImpingementState, R0: float, kappa: float, H: float, beta: float
+    r: ArrayLike,
+    state: ImpingementState,
+    R0: float,
+    kappa: float,
+    H: float,
+    beta: float,
+    deviator: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Forces (..., 3) of the law past impingement at half-widths r, with J and phi (...).
 
-    ``state`` from :func:`impingement_state` (broadcast against r); Eqs. (a)-(c) of the
-    module docstring.
+    ``state`` from :func:`impingement_state` (broadcast against r); Eqs. (a)-(d) of the
+    module docstring.  ``deviator``: the deviatoric traction s_i (..., 3) of (d), MPa
+    (:func:`box_deviator`); without it the filled box carries the mean pressure alone on
+    every face.
     """
     r = np.asarray(r, float)
     V0 = 4.0 * np.pi * R0**3 / 3.0
@@ -206,7 +253,10 @@ def extended_forces(
     P = volumetric_pressure(J, kappa) + (1.0 - phi) * (
         state.P - volumetric_pressure(state.J, kappa)
     )
-    w = (1.0 - phi)[..., None] * state.weights + phi[..., None] / 3.0
+    filled = np.full(np.shape(r), 1.0 / 3.0)
+    if deviator is not None:
+        filled = filled + np.asarray(deviator, float) / (3.0 * P[..., None])
+    w = (1.0 - phi)[..., None] * state.weights + phi[..., None] * filled
     F = w * (1.5 * P * J * V0)[..., None] / r
     return F, J, phi
 
@@ -232,11 +282,16 @@ def extended_response(
     kappa: float,
     beta: float,
     consistency: str = "first_order",
+    yield_stress: float | None = None,
+    shear_modulus: float | None = None,
+    yield_measure: str = "kirchhoff",
 ) -> ExtendedSolution:
     """The paper's law up to impingement, the extended law past it, along a path d (steps, 3).
 
     The impingement point is found on the path by :func:`model_limit` (linear between steps,
-    never re-entered); every step after it takes the extended law from that state.
+    never re-entered); every step after it takes the extended law from that state.  With
+    ``yield_stress`` and ``shear_modulus`` the box also carries the deviator (d) built up
+    along the path (:func:`box_deviator`).
     """
     d = np.atleast_2d(np.asarray(d, float))
     walls = np.asarray(walls, bool)
@@ -252,6 +307,18 @@ def extended_response(
     if past.any() and lim["d"] is not None and walls.all():
         state = impingement_state(R0 - np.asarray(lim["d"], float), R0, H, kappa, consistency)
         Fe, Je, ph = extended_forces(r[past], state, R0, kappa, H, beta)
+        if yield_stress is not None and shear_modulus is not None:
+            # (d) along the path from impingement (phi = 0 there, J its J)
+            rr = np.vstack([state.r[None, :], r[past]])
+            s = box_deviator(
+                rr,
+                np.concatenate([[0.0], ph]),
+                shear_modulus,
+                yield_stress,
+                np.concatenate([[state.J], Je]),
+                yield_measure,
+            )[1:]
+            Fe, Je, ph = extended_forces(r[past], state, R0, kappa, H, beta, s)
         F[past], J[past], phi[past] = Fe, Je, ph
     return ExtendedSolution(F, J, phi, past, lim)
 
@@ -266,6 +333,7 @@ class ExtendedFit:
     H: float
     fit_H: bool
     stderr: dict[str, float]
+    #: the deviator's build-up stiffness as a fraction of G (None: no deviator fitted)
     n_points: int
     rel_rms: float
     n_points_past: int
@@ -273,6 +341,7 @@ class ExtendedFit:
     max_rel_error_past: float
     run_names: tuple[str, ...] = ()
     max_rel_error_past_per_run: tuple[float, ...] = field(default=())
+    gamma: float | None = None
 
 
 def _points(run, sol, fit_H, force_floor):
@@ -291,8 +360,13 @@ def fit_extended(
     beta0: float = BETA0,
     consistency: str = "first_order",
     force_floor: float = 1.0,
+    yield_stress: float | None = None,
+    shear_modulus: float | None = None,
+    yield_measure: str = "kirchhoff",
 ) -> ExtendedFit:
-    """Fit beta (H given: points past impingement) or (H, beta) (H None: every point).
+    """Fit beta (H given: points past impingement) or (H, beta) (H None: every point),
+    and with ``yield_stress`` and ``shear_modulus`` (the material's G) also gamma, the
+    deviator's build-up stiffness gamma G (:func:`box_deviator`, in (1e-3, 1]).
 
     Residuals are relative, (F_model - F_FEM) / F_FEM, over walls carrying more than
     ``force_floor`` N in the FEM: past impingement the forces grow by an order of magnitude,
@@ -302,14 +376,25 @@ def fit_extended(
     fit_H = H is None
     H_start = float(np.median([_crude_H(r, R0) for r in runs])) if fit_H else float(H)
 
+    with_dev = yield_stress is not None and shear_modulus is not None
+    nH = 1 if fit_H else 0
+
     def unpack(p):
-        return (float(p[0]), float(np.exp(p[1]))) if fit_H else (H_start, float(np.exp(p[0])))
+        Hh = float(p[0]) if fit_H else H_start
+        gamma = float(np.exp(p[nH + 1])) if with_dev else None
+        return Hh, float(np.exp(p[nH])), gamma
 
     def solutions(p):
-        Hh, b = unpack(p)
-        return [extended_response(r.d, r.walls, R0, Hh, kappa, b, consistency) for r in runs]
+        Hh, b, gamma = unpack(p)
+        G = None if gamma is None else gamma * shear_modulus
+        return [
+            extended_response(
+                r.d, r.walls, R0, Hh, kappa, b, consistency, yield_stress, G, yield_measure
+            )
+            for r in runs
+        ]
 
-    x0 = [H_start, np.log(beta0)] if fit_H else [np.log(beta0)]
+    x0 = ([H_start] if fit_H else []) + [np.log(beta0)] + ([np.log(0.3)] if with_dev else [])
     masks = [_points(r, s, fit_H, force_floor) for r, s in zip(runs, solutions(x0), strict=True)]
     if sum(int(m.sum()) for m in masks) <= len(x0):
         raise ValueError("too few points past impingement to fit the extended law")
@@ -321,15 +406,17 @@ def fit_extended(
         res = np.concatenate(out)
         return np.where(np.isfinite(res), res, 10.0)
 
-    lb = [0.0, np.log(1e-3)] if fit_H else [np.log(1e-3)]
-    ub = [np.inf, np.log(1e3)] if fit_H else [np.log(1e3)]
+    lb = ([0.0] if fit_H else []) + [np.log(1e-3)] + ([np.log(1e-3)] if with_dev else [])
+    ub = ([np.inf] if fit_H else []) + [np.log(1e3)] + ([0.0] if with_dev else [])
     sol = optimize.least_squares(fun, x0, bounds=(lb, ub), xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    Hf, beta = unpack(sol.x)
+    Hf, beta, gamma = unpack(sol.x)
     dof = max(sol.fun.size - len(x0), 1)
     cov = float(np.sum(sol.fun**2)) / dof * np.linalg.pinv(sol.jac.T @ sol.jac)
     se = np.sqrt(np.diag(cov))
-    stderr = {"beta": float(beta * se[-1])}  # d beta = beta d(ln beta)
+    stderr = {"beta": float(beta * se[nH])}  # d beta = beta d(ln beta)
     stderr["H"] = float(se[0]) if fit_H else float("nan")
+    if with_dev:
+        stderr["gamma"] = float(gamma * se[nH + 1])
     sols = solutions(sol.x)
     past_rel, per_run = [], []
     for r, s in zip(runs, sols, strict=True):
@@ -350,6 +437,7 @@ def fit_extended(
         max_rel_error_past=float(np.max(np.abs(past_all))) if past_all.size else float("nan"),
         run_names=tuple(r.name for r in runs),
         max_rel_error_past_per_run=tuple(per_run),
+        gamma=gamma,
     )
 
 
@@ -368,7 +456,7 @@ def _crude_H(run, R0):
 
 
 def extended_law_text() -> str:
-    """How a DEM code evaluates the law past impingement (this module's Eqs. a-c)."""
+    """How a DEM code evaluates the law past impingement (this module's Eqs. a-d)."""
     return (
         "Past impingement (beyond the paper; sphere_triax.analysis.past_impingement). Needs "
         "the three wall pairs (box half-widths r_i, V_box = 8 r_x r_y r_z, V0 = 4 pi R0^3/3, "
@@ -380,6 +468,9 @@ def extended_law_text() -> str:
         "the current r: solve J + v_imp exp(-(p(J) - p(J_imp))/(beta H)) = J_box for J in "
         "(0, J_box) (left side increasing in J: bisection or safeguarded Newton); "
         "v = J_box - J, phi = 1 - v/v_imp; P = p(J) + (1 - phi)(P_imp - p(J_imp)); "
-        "F_i = ((1 - phi) w_i + phi/3) 3 P J V0 / (2 r_i) on each wall of axis i. "
-        "Limit (box filled, phi -> 1): F_i = p(J_box) 4 r_j r_k."
+        "F_i = ((1 - phi) w_i + phi (1/3 + s_i/(3 P))) 3 P J V0 / (2 r_i) on each wall of "
+        "axis i. Deviator s (second history variable, the strain e_i, 0 at impingement): per "
+        "increment e_i += ln(r_i,prev/r_i) (phi_prev + phi)/2; s_trial = 2 gamma G (e - "
+        "mean(e)); s = s_trial min(1, sqrt(2/3) yield_stress / (J |s_trial|)); without gamma "
+        "s = 0. Limit (box filled, phi -> 1): F_i = (p(J_box) + s_i) 4 r_j r_k."
     )

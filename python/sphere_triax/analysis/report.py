@@ -498,7 +498,8 @@ def extension_markdown(result: Table1Result) -> list[str]:
         "Constant H = the paper's law at the fitted H, continued past impingement where its "
         "cubic has a root; extended = the same up to the model's impingement, then the blend "
         "into the bulk asymptote of the box (sphere_triax.analysis.past_impingement: void "
-        "closing with the pressure, scale beta H; neo-Hookean p(J) = kappa/2 (1/J - J)). "
+        "closing with the pressure, scale beta H; neo-Hookean p(J) = kappa/2 (1/J - J); the "
+        "flowing box's deviator, capped at the yield surface, built up at gamma G). "
         f"Target: |F_model - F_FEM| / F_FEM <= {100 * TARGET_REL_ERROR:g} % at every strain past "
         "impingement (walls above 1 N).",
         "",
@@ -513,7 +514,13 @@ def extension_markdown(result: Table1Result) -> list[str]:
             lines += [f"- beta not fitted: {x.get('fit_error')}", ""]
             continue
         lines.append(
-            f"- beta = {x['beta']:.3f} +- {x['beta_stderr']:.3f} (fitted at H = {x['H']:.2f} MPa "
+            f"- beta = {x['beta']:.3f} +- {x['beta_stderr']:.3f}"
+            + (
+                f", gamma = {x['gamma']:.3f} +- {x['gamma_stderr']:.3f}"
+                if x.get("gamma") is not None
+                else ""
+            )
+            + f" (fitted at H = {x['H']:.2f} MPa "
             f"on {x['n_points_past']} points past impingement); relative error there: RMS "
             f"{fmt_pct(x['rel_rms_past'])}, max {fmt_pct(x['max_rel_error_past'])}; target "
             + ("met" if x["target_met"] else "not met")
