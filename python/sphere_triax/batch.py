@@ -39,7 +39,6 @@ import shlex
 import sys
 import threading
 import time
-import tomllib
 from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -48,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from sphere_triax import interrupt
-from sphere_triax.files import atomic_write_text, umask_mode
+from sphere_triax.files import atomic_write_text, read_toml, umask_mode
 from sphere_triax.progress import JobsProgress
 from sphere_triax.run_folder import (
     RunFolderError,
@@ -71,7 +70,6 @@ RUN_LOCK = "batch.lock"  # lockf: byte 0 the whole batch, byte i + 1 job i
 RESERVED = (MANIFEST, MANIFEST_LOCK, RUN_LOCK)
 STATUSES = ("pending", "running", "done", "failed", "interrupted")
 MAX_JOBS = 10_000
-MAX_BATCH_BYTES = 1_000_000
 MAX_NAME = 150  # characters of a job folder name (file systems allow 255 bytes)
 #: How long the ranks of a group wait for each other after one of them raised: a rank
 #: still in a collective call of the job by then never comes, and every process is ended.
@@ -107,26 +105,7 @@ class Batch:
 
 
 def _read_toml(path: Path, what: str) -> dict:
-    if path.is_dir():
-        raise BatchError(f"{path}: is a folder, not a {what}")
-    if not path.is_file():
-        raise BatchError(f"{path}: {what} not found")
-    try:
-        if path.stat().st_size > MAX_BATCH_BYTES:
-            raise BatchError(f"{path}: too large for a {what} (a TOML text)")
-        raw = path.read_bytes()
-    except OSError as e:
-        raise BatchError(f"{path}: cannot read the {what} ({e.strerror})") from None
-    if b"\0" in raw:
-        raise BatchError(f"{path}: a binary file (NUL bytes), not a TOML {what}")
-    try:
-        return tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise BatchError(f"{path}: not UTF-8 text (offset {e.start}); a {what} is TOML") from None
-    except tomllib.TOMLDecodeError as e:
-        raise BatchError(f"{path}: not valid TOML ({e})") from None
-    except (RecursionError, ValueError) as e:
-        raise BatchError(f"{path}: not usable TOML ({str(e).split(';')[0]})") from None
+    return read_toml(path, what, BatchError)
 
 
 def _flatten(table: dict, prefix: str = ""):
@@ -270,7 +249,7 @@ def load_batch(path: str | Path) -> Batch:
         except SceneError as e:
             text = str(e) if str(e).startswith(str(scene_file)) else f"{scene_file}: {e}"
             raise BatchError(f"{path}: {text}") from None
-        raw = tomllib.loads(scene_file.read_text(encoding="utf-8"))
+        raw = read_toml(scene_file, "scene file", BatchError)  # valid: load_scene read it
         for values in itertools.product(*matrix.values()):
             overrides = dict(zip(matrix, values, strict=True))
             name = job_name(stem, overrides)

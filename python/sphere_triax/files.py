@@ -1,10 +1,52 @@
-"""Writing result files so that a half-written file never looks complete (pure Python)."""
+"""Reading the TOML inputs with one-line errors, and writing result files so that a
+half-written file never looks complete (pure Python)."""
 
 from __future__ import annotations
 
 import os
 import tempfile
+import tomllib
 from pathlib import Path
+from typing import Any
+
+#: Largest TOML input (scene, batch, sweep file) read: a bound against reading a wrong file.
+MAX_TOML_BYTES = 1_000_000
+
+
+def read_toml(path: str | Path, what: str, error: type[Exception]) -> dict[str, Any]:
+    """The TOML table in ``path`` (a ``what``, e.g. "scene file"); every failure raises
+    ``error`` with one line naming the file and the problem: a folder, missing, too large,
+    unreadable, binary, not UTF-8, not valid TOML, or not usable (nested too deeply, an
+    integer beyond Python's digit limit)."""
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"{path}: is a folder, not a {what}")
+    if not path.is_file():
+        raise error(f"{path}: {what} not found")
+    try:
+        size = path.stat().st_size
+        if size > MAX_TOML_BYTES:
+            raise error(f"{path}: {size} bytes, too large for a {what} (a TOML text)")
+        raw = path.read_bytes()
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what} ({e.strerror})") from None
+    if b"\0" in raw:
+        raise error(f"{path}: a binary file (NUL bytes), not a TOML {what}")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(
+            f"{path}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}); "
+            f"a {what} is a TOML text file"
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML ({' '.join(str(e).split())})") from None
+    except RecursionError:
+        raise error(f"{path}: not usable TOML (nested too deeply)") from None
+    except ValueError as e:  # e.g. an integer beyond Python's 4300-digit conversion limit
+        raise error(f"{path}: not usable TOML ({str(e).split(';')[0]})") from None
 
 
 class OutputError(RuntimeError):

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from sphere_triax.files import read_toml
 
 AXES = ("x", "y", "z")
 
@@ -218,8 +219,6 @@ _SECTIONS = {
 MAX_INTEGER = 10**15
 #: Largest number of reported steps (every reported step rewrites the curve files).
 MAX_REPORTED_STEPS = 100_000
-#: Largest scene file read (a scene is a few hundred bytes of TOML).
-MAX_SCENE_BYTES = 1_000_000
 #: First word of every PETSc option the solver's prefix can take (SNES, its line search
 #: and KSP, the preconditioner and its sub-solvers, matrix/factorisation packages).
 PETSC_OPTION_ROOTS = ("snes", "ksp", "pc", "mat", "mg", "sub", "fieldsplit", "npc")
@@ -487,36 +486,7 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
 
 def load_scene(path: str | Path) -> Scene:
     """Read a scene file; every failure is a one-line SceneError."""
-    path = Path(path)
-    if path.is_dir():
-        raise SceneError(f"{path}: is a folder, not a scene file")
-    if not path.is_file():
-        raise SceneError(f"{path}: scene file not found")
-    try:
-        size = path.stat().st_size
-        if size > MAX_SCENE_BYTES:
-            raise SceneError(f"{path}: {size} bytes, too large for a scene file (a TOML text)")
-        raw = path.read_bytes()
-    except OSError as e:
-        raise SceneError(f"{path}: cannot read the scene file ({e.strerror})") from None
-    if b"\0" in raw:
-        raise SceneError(f"{path}: a binary file (NUL bytes), not a TOML scene")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise SceneError(
-            f"{path}: not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}); "
-            "a scene is a TOML text file"
-        ) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(f"{path}: not valid TOML ({e})") from None
-    except RecursionError:
-        raise SceneError(f"{path}: not usable TOML (nested too deeply)") from None
-    except ValueError as e:  # e.g. an integer beyond Python's 4300-digit conversion limit
-        raise SceneError(f"{path}: not usable TOML ({str(e).split(';')[0]})") from None
-    return scene_from_dict(data)
+    return scene_from_dict(read_toml(path, "scene file", SceneError))
 
 
 def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:

@@ -51,12 +51,11 @@ import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sphere_triax.files import atomic_write_text
+from sphere_triax.files import atomic_write_text, read_toml
 from sphere_triax.scene import Scene, SceneError, load_scene, scene_from_dict, scene_to_toml
 
 CHECKED_STRAINS = (0.05, 0.10, 0.15)
@@ -67,7 +66,6 @@ FIT_POINT = "fit"  # the point name of the Table 1 runs (reserved)
 SWEEP_KEYS = ("strains", "model_hardness", "reference")
 LOADING_KEYS = ("rates", "walls")
 SECTIONS = tuple(f.name for f in dataclasses.fields(Scene))
-MAX_SWEEP_BYTES = 1_000_000
 MAX_RUNS = 10_000
 #: short names of the usual axes in derived point names (h0.08_de0.005)
 SHORT = {
@@ -123,22 +121,7 @@ class Sweep:
 
 # ------------------------------------------------------------------------------ reading
 def _read_toml(path: Path, what: str) -> dict[str, Any]:
-    if path.is_dir():
-        raise SweepError(f"{path}: a folder, not a {what}")
-    if not path.is_file():
-        raise SweepError(f"{path}: {what} not found")
-    if path.stat().st_size > MAX_SWEEP_BYTES:
-        raise SweepError(f"{path}: too large for a {what} (a TOML text)")
-    try:
-        text = path.read_bytes().decode("utf-8")
-        return tomllib.loads(text)
-    except OSError as e:
-        raise SweepError(f"{path}: cannot read the {what} ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise SweepError(f"{path}: not UTF-8 text; a {what} is a TOML file") from None
-    except (tomllib.TOMLDecodeError, RecursionError, ValueError) as e:
-        reason = " ".join(str(e).split()) or type(e).__name__
-        raise SweepError(f"{path}: not valid TOML ({reason})") from None
+    return read_toml(path, what, SweepError)
 
 
 def _fail(path: Path, key: str, problem: str):
