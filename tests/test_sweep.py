@@ -547,3 +547,30 @@ def test_the_real_front_file_loads():
     ((coarse, _),) = substep_counts(partner, sweep.strains)
     assert fine == tuple(2 * c for c in coarse)
     assert len(sweep.fit_runs) == 4
+
+
+def test_a_stopped_run_shows_no_per_iteration_cost():
+    """A run that stopped: its counters and stepping time end at the last converged record,
+    its timings do not, so the row carries no setup or ms/it (they would mix the two); the
+    errors at the strains it reached are shown, the others are n/a."""
+    from types import SimpleNamespace
+
+    from sphere_triax.front import Reference, _fe_row
+    from sphere_triax.scene import scene_from_dict
+
+    scene = scene_from_dict({"loading": {"rates": [1.0, 1.0, 1.0]}})
+    run = SimpleNamespace(point="p", loading="1:1:1", scene=scene)
+    cost = {
+        "status": "stopped", "message": "stopped at strain 0.07", "wall_s": 42.0,
+        "setup_s": 34.8, "stepping_s": 7.2, "newton_iterations": 62, "peak_rss_mb": 200.0,
+        "num_dofs": 100, "mpi_size": 1, "cutbacks": 11, "assembly_s": 20.0,
+        "linear_solve_s": 22.0, "history_s": 0.1,
+    }  # fmt: skip
+    forces = np.array([[10.0, 10.0, 10.0], [np.nan] * 3, [np.nan] * 3])
+    ref = Reference("1:1:1", np.array([[10.5] * 3, [20.0] * 3, [30.0] * 3]), "hand")
+    row = _fe_row(RunResult(run, cost, forces), ref)
+    assert row.setup_s is None and row.ms_per_iteration == {}
+    assert row.wall_s == 42.0 and row.newton_iterations == 62
+    assert row.errors[0] == pytest.approx(10.0 / 10.5 - 1.0)
+    assert np.isnan(row.errors[1]) and row.max_error is None
+    assert row.note == "stopped at strain 0.07"

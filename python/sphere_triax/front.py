@@ -258,19 +258,22 @@ def _fe_row(res: RunResult, ref: Reference) -> Row:
     row.wall_s, row.setup_s, row.newton_iterations = c["wall_s"], c["setup_s"], its
     row.peak_rss_mb, row.dofs, row.mpi_size = c["peak_rss_mb"], c["num_dofs"], c["mpi_size"]
     row.cutbacks = c["cutbacks"]
-    if its > 0:
+    if not res.completed:
+        # its counters and stepping time end at the last converged record, the timings do
+        # not: no setup or per-iteration cost is shown for a run that stopped
+        row.setup_s = None
+        row.note = c["message"]
+    elif its > 0:
         row.ms_per_iteration = {
             "total": 1e3 * c["stepping_s"] / its,
             "assembly": 1e3 * c["assembly_s"] / its,
             "solve": 1e3 * c["linear_solve_s"] / its,
             "history": 1e3 * c["history_s"] / its,
         }
-    if ref.forces is not None and res.completed:
+    if ref.forces is not None:
         err = relative_errors(res.value(), ref.forces, moving_walls(run.scene))
         row.errors = [float(e) for e in err]
         row.max_error = float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else None
-    if not res.completed:
-        row.note = c["message"]
     return row
 
 
