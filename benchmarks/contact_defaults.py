@@ -8,8 +8,10 @@
   (target: <= 1 % for every size <= 0.1);
 - the forces at strains 0.01 and 0.02 against the 0.04 mm run (target: within 2 %);
 - the penalty's share of the force: the same scene at 0.08 mm with penalty_factor 100
-  (default), 1000 and 10000; F(k) = F_inf + c / k fitted through the two stiffest, and the
-  default's (F(100) - F_inf) / F_inf (target: below 0.3 %).
+  (default), 1000 and 10000, each force against the default's (target: the default's
+  penalty error below 0.3 %). A stiffer penalty lowers the penetration error but locks the
+  P2 facets (session 1: x100 gave +2.9 %), so the change from 100 to 1000 bounds the
+  default's penalty error and the 10000 column shows the locking.
 
     .venv/bin/python benchmarks/contact_defaults.py [--out benchmarks/results/contact_defaults.md]
 
@@ -106,19 +108,19 @@ def main() -> None:
     pen = {k: run(0.08, k) for k in PENALTIES}
     lines += [
         "",
-        "Penalty at 0.08 mm (F_inf from F = F_inf + c / k through k = 1000 and 10000 x E / pole):",
+        "Penalty at 0.08 mm: the same run with penalty_factor 1000 and 10000 (x E / pole):",
         "",
-        "| strain | F(100) N | F(1000) N | F(10000) N | F_inf N | (F(100) - F_inf) / F_inf |",
+        "| strain | F(100) N | F(1000) N | F(10000) N | F(1000) / F(100) - 1 "
+        "| F(10000) / F(100) - 1 |",
         "|---|---|---|---|---|---|",
     ]
-    a, b = PENALTIES[1], PENALTIES[2]
     for e in (0.02, 0.05, 0.1):
         i = int(np.argmin(np.abs(pen[100.0]["strain"] - e)))
         f = {k: pen[k]["F"][i].mean() for k in PENALTIES}
-        f_inf = (b * f[b] - a * f[a]) / (b - a)
         lines.append(
-            f"| {e:g} | {f[100.0]:.4f} | {f[a]:.4f} | {f[b]:.4f} | {f_inf:.4f} "
-            f"| {100 * (f[100.0] - f_inf) / f_inf:+.3f} % |"
+            f"| {e:g} | {f[100.0]:.4f} | {f[1000.0]:.4f} | {f[10000.0]:.4f} "
+            f"| {100 * (f[1000.0] / f[100.0] - 1):+.3f} % "
+            f"| {100 * (f[10000.0] / f[100.0] - 1):+.3f} % |"
         )
     text = "\n".join(lines) + "\n"
     print(text)
