@@ -32,6 +32,14 @@ step_log = logging.getLogger(STEP_LOGGER)
 
 GROWTH = 2.0  # back towards the nominal sub-step after a converged one
 
+#: A reported interval whose sub-step reaches the floor of max_cutbacks halvings is done
+#: again from its start with half the nominal sub-step, up to this many times, before the
+#: run stops. Newton can meet a state that no smaller sub-step gets past, made by the path
+#: of the larger sub-steps before it (1:1:1 at 0.12 mm with the default poles and steps of
+#: 0.01 stopped at strain 0.0725, at 0.05 mm at 0.081; the same meshes at 0.005 complete:
+#: benchmarks/results/newton.md). A run that never reaches the floor is not affected.
+INTERVAL_RETRIES = 2
+
 
 @dataclass
 class StepRecord:
@@ -200,6 +208,9 @@ def run_loading(
                 previous = None  # the walls reverse: do not extrapolate across the turn
             dt = nominal if dt is None else min(max(dt, floor), nominal)
             its_total = substeps = cutbacks = 0
+        # the interval's start, for a retry at finer sub-steps (INTERVAL_RETRIES)
+        start = (problem.checkpoint(), previous, t, its_total, substeps)
+        retries = INTERVAL_RETRIES
         while target - t > 1e-12 * targets[-1]:
             signum = interrupt.collective(comm)
             if signum:
@@ -242,6 +253,24 @@ def run_loading(
                 result.iterations,
                 cutbacks,
             )
+            if 0.5 * dt_try < floor * (1 - 1e-9) and retries > 0:
+                retries -= 1
+                nominal, floor = 0.5 * nominal, 0.5 * floor
+                state0, previous, t, its_start, substeps_start = start
+                problem.restore(state0)
+                problem.set_time(t)
+                its_total, substeps = its_start, substeps_start  # cut-backs stay counted
+                dt = nominal
+                step_log.info(
+                    "step %d: the floor was reached; the interval again from strain %.6f with "
+                    "a nominal sub-step of %.3g strain (retry %d of %d)",
+                    k,
+                    scene.loading.strain_at(t / scene.time_scale()),
+                    nominal / scene.time_scale(),
+                    INTERVAL_RETRIES - retries,
+                    INTERVAL_RETRIES,
+                )
+                continue
             if 0.5 * dt_try < floor * (1 - 1e-9):
                 dt = dt_try  # a resume tries this sub-step again (with other options, say)
                 outcome.state = state_now(k)
@@ -251,6 +280,12 @@ def run_loading(
                     f"converge (PETSc reason {result.reason}) at a sub-step of "
                     f"{dt_try / scene.time_scale():.3g} strain, the floor of {max_cutbacks} "
                     "halvings of the nominal one"
+                    + (
+                        f" (after {INTERVAL_RETRIES} retries of the interval at half the "
+                        "nominal sub-step)"
+                        if INTERVAL_RETRIES
+                        else ""
+                    )
                 )
                 return outcome
             dt = 0.5 * dt_try

@@ -58,6 +58,7 @@ BUDGETS = {
     "case07_x0.01": (29, 6),
     "case07_x100": (102, 9),
     "case10": (113, 20),
+    "case12": (136, 15),  # with the interval retry (the failed tries are not counted)
 }
 
 
@@ -293,3 +294,32 @@ def test_case11_deep_triaxial_np2_equals_np1(tmp_path):
     b = np.genfromtxt(tmp_path / "b" / "curves.csv", delimiter=",", names=True)
     for col in ("F_x", "F_y", "F_z"):
         assert np.abs(a[col] - b[col]).max() <= 1e-8 * np.abs(a[col]).max(), col
+
+
+def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
+    """1:1:1 at 0.12 mm with the default pole refinement (0.03 mm) and sub-steps of 0.01:
+    the path of those sub-steps reaches a state at strain 0.0725 that no smaller sub-step
+    gets past (Newton cycles at 1e-3 N down to the floor of 8 halvings; without
+    stepping.INTERVAL_RETRIES the run stopped there, front point h0.12_pole0.03_de0.01).
+    Stable: the interval is done again from strain 0.05 at half the sub-step and the run
+    completes within its budget; its forces at 0.1 match a run at sub-steps of 0.005 from
+    the start (which never meets the barrier) to 0.5 %."""
+    import logging
+
+    base = dict(rates=[1.0, 1.0, 1.0], final_strain=0.1, steps=2)
+    coarse = scene(mesh={"pole_size": 0.03}, **base)
+    with caplog.at_level(logging.INFO):
+        outcome, problem = simulate(coarse)
+    assert outcome.completed, outcome.message
+    assert "the floor was reached; the interval again from strain 0.050000" in caplog.text
+    assert_within_budget("case12", outcome, problem)
+    fine = scene_from_dict(
+        {
+            "material": {"yield_stress": SY, "poisson": NU},
+            "loading": base,
+            "mesh": {"size": 0.12, "pole_size": 0.03},
+            "solver": {"max_strain_increment": 0.005},
+        }
+    )
+    reference, _ = simulate(fine)
+    assert np.allclose(outcome.records[-1].force, reference.records[-1].force, rtol=5e-3)
