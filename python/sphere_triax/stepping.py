@@ -37,7 +37,8 @@ GROWTH = 2.0  # back towards the nominal sub-step after a converged one
 #: run stops. Newton can meet a state that no smaller sub-step gets past, made by the path
 #: of the larger sub-steps before it (1:1:1 at 0.12 mm with the default poles and steps of
 #: 0.01 stopped at strain 0.0725, at 0.05 mm at 0.081; the same meshes at 0.005 complete:
-#: benchmarks/results/newton.md). A run that never reaches the floor is not affected.
+#: benchmarks/results/newton.md). A run that never reaches the floor is not affected, nor
+#: one with solver.max_cutbacks = 0 (no halving at all).
 INTERVAL_RETRIES = 2
 
 
@@ -210,7 +211,7 @@ def run_loading(
             its_total = substeps = cutbacks = 0
         # the interval's start, for a retry at finer sub-steps (INTERVAL_RETRIES)
         start = (problem.checkpoint(), previous, t, its_total, substeps)
-        retries = INTERVAL_RETRIES
+        retries = INTERVAL_RETRIES if max_cutbacks > 0 else 0  # 0: the scene wants no halving
         while target - t > 1e-12 * targets[-1]:
             signum = interrupt.collective(comm)
             if signum:
@@ -283,7 +284,7 @@ def run_loading(
                     + (
                         f" (after {INTERVAL_RETRIES} retries of the interval at half the "
                         "nominal sub-step)"
-                        if INTERVAL_RETRIES
+                        if INTERVAL_RETRIES and max_cutbacks > 0
                         else ""
                     )
                 )
