@@ -517,6 +517,30 @@ def test_hardness_fit_over_the_table1_loadings(tmp_path):
     assert models == ["model H=150", "model H=182.2"]
 
 
+def test_a_finished_run_survives_a_new_defaulted_key(tmp_path):
+    """run_state compares the recorded scene as a parsed scene: a sweep.json written before
+    a key existed (its scene text lacks the key, whose default keeps the old behaviour)
+    still counts as done; a recorded scene that differs in a value does not."""
+    from sphere_triax.scene import scene_to_toml
+    from sphere_triax.sweep import is_done
+
+    (tmp_path / "s.toml").write_text(GOOD)
+    (run,) = load_sweep(tmp_path / "s.toml").runs
+    folder = tmp_path / "out" / run.folder
+    folder.mkdir(parents=True)
+    text = scene_to_toml(run.scene)
+    (folder / "scene.toml").write_text(text)
+    (folder / "run.json").write_text('{"status": "completed"}')
+    older = "\n".join(ln for ln in text.splitlines() if not ln.startswith("penalty_factor"))
+    assert older != text
+    (folder / "sweep.json").write_text(json.dumps({"scene": older, "status": "completed"}))
+    assert is_done(tmp_path / "out", run)
+    changed = text.replace("penalty_factor = 100.0", "penalty_factor = 30.0")
+    assert changed != text
+    (folder / "sweep.json").write_text(json.dumps({"scene": changed, "status": "completed"}))
+    assert not is_done(tmp_path / "out", run)
+
+
 def test_the_real_front_file_loads():
     """benchmarks/front.toml: both loadings to 0.15, at least four mesh levels, the axes of
     issue 8, and a reference pair whose sub-steps nest exactly (ratio 2 in each interval)."""

@@ -51,6 +51,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -442,11 +443,15 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
     try:
         status = json.loads((folder / "run.json").read_text())["status"]
         cost = json.loads((folder / COST).read_text())
+        # Compared as parsed scenes, not as text: a key added later with a default that
+        # keeps the old behaviour must not invalidate the finished runs.
         if load_scene(folder / "scene.toml") != run.scene:
             return None
-        if cost.get("scene") != scene_to_toml(run.scene) or cost.get("status") != status:
+        if scene_from_dict(tomllib.loads(cost["scene"])) != run.scene:
             return None
-    except (OSError, ValueError, KeyError, TypeError, SceneError):
+        if cost.get("status") != status:
+            return None
+    except (OSError, ValueError, KeyError, TypeError, SceneError, tomllib.TOMLDecodeError):
         return None
     return cost
 
