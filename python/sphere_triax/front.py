@@ -208,6 +208,68 @@ def reference_for(sweep: Sweep, loading: str, results: dict[str, RunResult]) -> 
     return Reference(loading, forces, how, (p1, p2), order)
 
 
+@dataclass
+class StepSeries:
+    """Plain runs of one scene at three or more load steps, each half the last: how the
+    step error actually falls (the check Richardson needs before it is trusted)."""
+
+    loading: str
+    label: str  # the scene without its step (mesh, pole, degree, ...)
+    points: tuple[str, ...]  # coarsest first
+    steps: tuple[float, ...]
+    cutbacks: tuple[int, ...]  # per run: a cutback breaks the exact nesting locally
+    # per checked strain, F(h) - F(h/2) of each consecutive pair, relative to F_ref
+    differences: list[list[float]]
+    orders: list[list[float]]  # per strain, log2 of each ratio of consecutive differences
+
+
+def step_series(sweep: Sweep, loading: str, results: dict[str, RunResult], ref: Reference):
+    """Every set of completed plain runs of ``loading`` that differ only in the step and
+    whose sub-steps nest exactly (ratio 2 in every reported interval), three or more long."""
+    if ref.forces is None:
+        return []
+    groups: list[tuple[Scene, list[SweepRun]]] = []  # scenes hold dicts: not hashable
+    for r in sweep.runs_of(loading):
+        if r.scene.solver.richardson or not results[r.name].completed:
+            continue
+        key = _without_step(r.scene)
+        match = next((g for k, g in groups if k == key), None)
+        if match is None:
+            groups.append((key, [r]))
+        else:
+            match.append(r)
+    out = []
+    for _, runs in groups:
+        runs.sort(key=lambda r: -r.scene.solver.max_strain_increment)
+        counts = [np.array(substep_counts(r.scene, sweep.strains)[0][0]) for r in runs]
+        chain = [0]
+        for k in range(1, len(runs)):
+            if np.array_equal(counts[k], 2 * counts[chain[-1]]):
+                chain.append(k)
+        if len(chain) < 3:
+            continue
+        chosen = [runs[k] for k in chain]
+        axis = _fastest(chosen[0].scene)
+        F = np.array([results[r.name].forces[:, axis] for r in chosen])  # (levels, strains)
+        diffs = (F[:-1] - F[1:]) / ref.forces[:, axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            orders = np.log2(np.abs(diffs[:-1] / diffs[1:]))
+        m = chosen[0].scene.mesh
+        label = f"{m.size:g} mm, pole {m.resolved_pole_size():g} mm, P{m.degree}"
+        out.append(
+            StepSeries(
+                loading,
+                label,
+                tuple(r.point for r in chosen),
+                tuple(r.scene.solver.max_strain_increment for r in chosen),
+                tuple(int(results[r.name].cost["cutbacks"]) for r in chosen),
+                diffs.T.tolist(),
+                orders.T.tolist(),
+            )
+        )
+    return out
+
+
 def _fastest(scene: Scene) -> int:
     rates = scene.loading.rates
     return rates.index(max(rates))
@@ -373,15 +435,17 @@ class Front:
     runs: dict[str, RunResult]
     out: Path
     fit: HardnessFitSummary | None = None
+    series: list[StepSeries] = field(default_factory=list)
 
 
 def build_front(sweep: Sweep, out: Path) -> Front:
     results = {r.name: read_result(out, r, sweep.strains) for r in sweep.runs}
     fit = fit_hardness(sweep, out)
-    refs, rows = {}, []
+    refs, rows, series = {}, [], []
     for loading in sweep.loadings:
         ref = reference_for(sweep, loading, results)
         refs[loading] = ref
+        series += step_series(sweep, loading, results, ref)
         block = [_fe_row(results[r.name], ref) for r in sweep.runs_of(loading)]
         model = _model_row(sweep, loading, ref)
         block = ([model] if model else []) + block
@@ -398,7 +462,7 @@ def build_front(sweep: Sweep, out: Path) -> Front:
             r.pareto = bool(optimal)
         block.sort(key=lambda r: (r.wall_s is None, r.wall_s or 0.0))
         rows += block
-    return Front(sweep, sweep.strains, refs, rows, results, Path(out), fit)
+    return Front(sweep, sweep.strains, refs, rows, results, Path(out), fit, series)
 
 
 # ------------------------------------------------------------------------------ writing
@@ -515,6 +579,7 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         notes = [f"{r.point}: {r.note}" for r in front.rows if r.loading == loading and r.note]
         if notes:
             lines += [""] + [f"- {n}" for n in notes]
+        lines += _series_lines([x for x in front.series if x.loading == loading], front)
     lines += ["", "## Sweep", ""]
     base = {f"{s}.{k}": v for s, table in sw.base.items() for k, v in table.items()}
     lines.append("- base: " + (", ".join(f"{k} = {v!r}" for k, v in base.items()) or "defaults"))
@@ -525,6 +590,33 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         text = ", ".join(f"{k} = {v!r}" for k, v in overrides.items()) or "(the base)"
         lines.append(f"- {name}: {text}")
     return "\n".join(lines) + "\n"
+
+
+def _series_lines(series: list[StepSeries], front: Front) -> list[str]:
+    if not series:
+        return []
+    strains = front.strains
+    lines = [
+        "",
+        "Step convergence (plain runs at steps h, h/2, h/4, ...; the fastest wall): "
+        "F(h) - F(h/2) relative to F_ref, and the observed order log2 of the ratio of "
+        "consecutive differences (first order: 1; Richardson's first-order formula assumes "
+        "it).",
+        "",
+        "| scene | steps | cutbacks | " + " | ".join(f"differences {s:g}" for s in strains)
+        + " | " + " | ".join(f"order {s:g}" for s in strains) + " |",
+        "|" + "---|" * (3 + 2 * len(strains)),
+    ]
+    for x in series:
+        diffs = [" / ".join(_pct(d) for d in row) for row in x.differences]
+        orders = [" / ".join(f"{o:.2f}" if np.isfinite(o) else "n/a" for o in row)
+                  for row in x.orders]  # fmt: skip
+        lines.append(
+            f"| {x.label} | {' / '.join(f'{h:g}' for h in x.steps)} | "
+            f"{' / '.join(map(str, x.cutbacks))} | "
+            + " | ".join(diffs) + " | " + " | ".join(orders) + " |"
+        )
+    return lines
 
 
 def to_json(front: Front, command: str, meta: dict[str, Any]) -> dict[str, Any]:
@@ -555,6 +647,7 @@ def to_json(front: Front, command: str, meta: dict[str, Any]) -> dict[str, Any]:
             "references": refs,
             "hardness_fit": None if front.fit is None else dataclasses.asdict(front.fit),
             "rows": [dataclasses.asdict(r) for r in front.rows],
+            "step_series": [dataclasses.asdict(x) for x in front.series],
         }
     )
 
