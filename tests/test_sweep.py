@@ -375,6 +375,39 @@ def test_reference_extrapolates_the_finest_mesh_exactly(tmp_path):
     assert "F_ref = (4 F[h0.05_de0.0025] - F[h0.05_de0.01]) / 3" in ref.how
 
 
+def test_step_series_observed_order(tmp_path):
+    """Forces F(h) = F* (1 - c h^p), p = 1 on 0.05 mm and p = 0.5 on 0.1 mm: each mesh's
+    three nested steps (0.01, 0.005, 0.0025; 0.001 does not nest, the Richardson point is
+    no plain run) give the order p at every strain, and differences F(h) - F(h/2) = -c (h^p - (h/2)^p) F* over F_ref,
+    derived here by hand; a cutback is shown per run; front.md gets its own section."""
+    from sphere_triax.front import series_markdown, step_series
+
+    (tmp_path / "s.toml").write_text(SYNTH)
+    sweep = load_sweep(tmp_path / "s.toml")
+    order = {0.05: 1.0, 0.1: 0.5}
+    results = _synthetic(sweep)
+    for res in results.values():
+        h, size = res.run.scene.solver.max_strain_increment, res.run.scene.mesh.size
+        res.forces = F_LIMIT * (1 - 3.0 * h ** order[size])
+    ref = reference_for(sweep, "uniaxial", results)
+    series = step_series(sweep, "uniaxial", results, ref)
+    assert sorted(x.label.split()[0] for x in series) == ["0.05", "0.1"]
+    for x in series:
+        p = order[float(x.label.split()[0])]
+        assert x.steps == (0.01, 0.005, 0.0025) and x.cutbacks == (0, 0, 0)
+        np.testing.assert_allclose(x.orders, [[p], [p]], rtol=1e-9)
+        for i, row in enumerate(x.differences):
+            want = [-3.0 * (h**p - (h / 2) ** p) * F_LIMIT[i, 2] / ref.forces[i, 2]
+                    for h in (0.01, 0.005)]  # fmt: skip
+            np.testing.assert_allclose(row, want, rtol=1e-9)
+    results[next(r.name for r in sweep.runs if r.point == "h0.1_de0.005")].cost["cutbacks"] = 2
+    (x,) = [x for x in step_series(sweep, "uniaxial", results, ref) if x.label.startswith("0.1")]
+    assert x.cutbacks == (0, 2, 0)
+    text = "\n".join(series_markdown([x], sweep.strains))
+    assert text.startswith("\n## Step convergence") and "| uniaxial | 0.1 mm" in text
+    assert "| 0 / 2 / 0 |" in text and "| 0.50 | 0.50 |" in text
+
+
 def test_reference_pending_single_and_unnested(tmp_path):
     """A missing reference run makes the reference pending (no errors); one step size is the
     finest run itself; sequences whose ratio differs between intervals are not extrapolated."""

@@ -579,7 +579,7 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         notes = [f"{r.point}: {r.note}" for r in front.rows if r.loading == loading and r.note]
         if notes:
             lines += [""] + [f"- {n}" for n in notes]
-        lines += _series_lines([x for x in front.series if x.loading == loading], front)
+    lines += series_markdown(front.series, front.strains)
     lines += ["", "## Sweep", ""]
     base = {f"{s}.{k}": v for s, table in sw.base.items() for k, v in table.items()}
     lines.append("- base: " + (", ".join(f"{k} = {v!r}" for k, v in base.items()) or "defaults"))
@@ -592,29 +592,34 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _series_lines(series: list[StepSeries], front: Front) -> list[str]:
+def series_markdown(series: list[StepSeries], strains) -> list[str]:
+    """The "Step convergence" section: one row per step series (empty without any)."""
     if not series:
         return []
-    strains = front.strains
     lines = [
         "",
-        "Step convergence (plain runs at steps h, h/2, h/4, ...; the fastest wall): "
-        "F(h) - F(h/2) relative to F_ref, and the observed order log2 of the ratio of "
-        "consecutive differences (first order: 1; Richardson's first-order formula assumes "
-        "it).",
+        "## Step convergence",
         "",
-        "| scene | steps | cutbacks | " + " | ".join(f"differences {s:g}" for s in strains)
-        + " | " + " | ".join(f"order {s:g}" for s in strains) + " |",
-        "|" + "---|" * (3 + 2 * len(strains)),
+        "Plain runs of one scene at steps h, h/2, h/4, ... (fastest wall): F(h) - F(h/2) "
+        "relative to F_ref per checked strain, and the observed order, log2 of the ratio of "
+        "consecutive differences (first order: 1, which the first-order Richardson formula "
+        "assumes). A cutback changes a run's sub-steps locally, so its sequence no longer "
+        "nests exactly.",
+        "",
+        "| loading | scene | steps | cutbacks | "
+        + " | ".join(f"differences {s:g}" for s in strains)
+        + " | "
+        + " | ".join(f"order {s:g}" for s in strains)
+        + " |",
+        "|" + "---|" * (4 + 2 * len(strains)),
     ]
     for x in series:
         diffs = [" / ".join(_pct(d) for d in row) for row in x.differences]
         orders = [" / ".join(f"{o:.2f}" if np.isfinite(o) else "n/a" for o in row)
                   for row in x.orders]  # fmt: skip
         lines.append(
-            f"| {x.label} | {' / '.join(f'{h:g}' for h in x.steps)} | "
-            f"{' / '.join(map(str, x.cutbacks))} | "
-            + " | ".join(diffs) + " | " + " | ".join(orders) + " |"
+            f"| {x.loading} | {x.label} | {' / '.join(f'{h:g}' for h in x.steps)} | "
+            f"{' / '.join(map(str, x.cutbacks))} | " + " | ".join(diffs + orders) + " |"
         )
     return lines
 
