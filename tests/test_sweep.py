@@ -378,8 +378,9 @@ def test_reference_extrapolates_the_finest_mesh_exactly(tmp_path):
 def test_step_series_observed_order(tmp_path):
     """Forces F(h) = F* (1 - c h^p), p = 1 on 0.05 mm and p = 0.5 on 0.1 mm: each mesh's
     three nested steps (0.01, 0.005, 0.0025; 0.001 does not nest, the Richardson point is
-    no plain run) give the order p at every strain, and differences F(h) - F(h/2) = -c (h^p - (h/2)^p) F* over F_ref,
-    derived here by hand; a cutback is shown per run; front.md gets its own section."""
+    no plain run) give the order p at every strain, and the differences
+    F(h) - F(h/2) = -c (h^p - (h/2)^p) F* over F_ref, derived here by hand; a cutback is
+    shown per run; front.md gets its own section."""
     from sphere_triax.front import series_markdown, step_series
 
     (tmp_path / "s.toml").write_text(SYNTH)
