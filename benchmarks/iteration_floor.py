@@ -61,10 +61,18 @@ def floor_parts(problem) -> dict[str, float]:
     from scratch with the run's own KSP options, at the problem's current state."""
     from petsc4py import PETSc  # after sphere_triax.compat (dolfinx_solver first)
 
-    x = problem.u.x.petsc_vec.copy()
     saved_t, saved_n = dict(problem.timings), dict(problem.evaluations)
-    t_jac = best_of(3, lambda: problem._assemble_jacobian(None, x, problem.A, None))
-    t_res = best_of(3, lambda: problem._assemble_residual(None, x, problem.b))
+    jac, res = [], []
+
+    def assemble():
+        before = dict(problem.timings)
+        problem.assemble_system()
+        jac.append(problem.timings["jacobian"] - before["jacobian"])
+        res.append(problem.timings["residual"] - before["residual"])
+
+    best_of(3, assemble)
+    t_jac = MPI.COMM_WORLD.allreduce(min(jac), op=MPI.MAX)
+    t_res = MPI.COMM_WORLD.allreduce(min(res), op=MPI.MAX)
     problem.timings.update(saved_t)
     problem.evaluations.update(saved_n)
 

@@ -317,6 +317,17 @@ class ParticleProblem:
         self.timings["jacobian"] += time.perf_counter() - t0
         self.evaluations["jacobian"] += 1
 
+    def assemble_system(self) -> None:
+        """The Jacobian into ``A`` and the residual into ``b`` at the current displacement,
+        as one Newton iteration assembles them (for measurements: benchmarks/); counted in
+        ``timings`` and ``evaluations`` like the solver's own."""
+        x = self.u.x.petsc_vec.copy()
+        try:
+            self._assemble_jacobian(None, x, self.A, None)
+            self._assemble_residual(None, x, self.b)
+        finally:
+            x.destroy()
+
     # -- stepping -----------------------------------------------------------------------
     def set_time(self, t: float) -> None:
         """Place the walls where the scene's load path has them at time t."""

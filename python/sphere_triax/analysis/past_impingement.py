@@ -246,19 +246,34 @@ def extended_forces(
     every face.
     """
     r = np.asarray(r, float)
-    V0 = 4.0 * np.pi * R0**3 / 3.0
+    J, phi, P = extended_state(r, state, R0, kappa, H, beta)
+    return _box_forces(r, state, R0, J, phi, P, deviator), J, phi
+
+
+def extended_state(
+    r: ArrayLike, state: ImpingementState, R0: float, kappa: float, H: float, beta: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """J, the fill fraction phi and the mean pressure P (MPa) past impingement, Eqs. (a)-(c):
+    they do not depend on the deviator (d), which only redistributes P over the faces."""
+    r = np.asarray(r, float)
     J = _void_J(box_volume_ratio(r, R0), state, kappa, H, beta)
     v = box_volume_ratio(r, R0) - J
     phi = 1.0 - v / state.void
     P = volumetric_pressure(J, kappa) + (1.0 - phi) * (
         state.P - volumetric_pressure(state.J, kappa)
     )
+    return J, phi, P
+
+
+def _box_forces(r, state, R0, J, phi, P, deviator=None) -> np.ndarray:
+    """Eq. (d): the faces' shares of 1.5 P J V0 / r, blended from the impingement weights
+    to the filled box's (1/3 each, plus s_i / 3P with the deviator)."""
+    V0 = 4.0 * np.pi * R0**3 / 3.0
     filled = np.full(np.shape(r), 1.0 / 3.0)
     if deviator is not None:
         filled = filled + np.asarray(deviator, float) / (3.0 * P[..., None])
     w = (1.0 - phi)[..., None] * state.weights + phi[..., None] * filled
-    F = w * (1.5 * P * J * V0)[..., None] / r
-    return F, J, phi
+    return w * (1.5 * P * J * V0)[..., None] / r
 
 
 @dataclass(frozen=True)
@@ -306,7 +321,8 @@ def extended_response(
     past = ~before
     if past.any() and lim["d"] is not None and walls.all():
         state = impingement_state(R0 - np.asarray(lim["d"], float), R0, H, kappa, consistency)
-        Fe, Je, ph = extended_forces(r[past], state, R0, kappa, H, beta)
+        Je, ph, P = extended_state(r[past], state, R0, kappa, H, beta)
+        s = None
         if yield_stress is not None and shear_modulus is not None:
             # (d) along the path from impingement (phi = 0 there, J its J)
             rr = np.vstack([state.r[None, :], r[past]])
@@ -318,8 +334,8 @@ def extended_response(
                 np.concatenate([[state.J], Je]),
                 yield_measure,
             )[1:]
-            Fe, Je, ph = extended_forces(r[past], state, R0, kappa, H, beta, s)
-        F[past], J[past], phi[past] = Fe, Je, ph
+        F[past] = _box_forces(r[past], state, R0, Je, ph, P, s)
+        J[past], phi[past] = Je, ph
     return ExtendedSolution(F, J, phi, past, lim)
 
 
