@@ -152,8 +152,9 @@ def test_parts_and_rerun_skip_finished_runs(sweep_dir, capsys):
 def test_table_holds_the_runs_numbers(sweep_dir):
     """Every row of front.md: the errors recomputed from curves.csv (the finest run's error
     is its Richardson difference F(0.01) - F(0.005) over F_ref, the coarser one twice it),
-    Newton iterations = the curves' sum, wall time and memory from sweep.json, the time
-    split adding up, and the header naming machine, command and date."""
+    Newton iterations = the curves' sum, wall time and memory from sweep.json, 1:1:1's wall
+    spread from the curves, the time split adding up, and the header naming machine,
+    command and date."""
     out = sweep_dir["out"]
     md = (out / "front.md").read_text()
     assert "command: `sphere-triax study" in md and "written: 20" in md and "cores" in md
@@ -174,6 +175,13 @@ def test_table_holds_the_runs_numbers(sweep_dir):
             assert float(cells[4]) == pytest.approx(cost["wall_s"], abs=0.05)
             assert float(cells[11]) == pytest.approx(cost["peak_rss_mb"], abs=0.5)
             assert cost["peak_rss_mb"] > 50  # a Python process with DOLFINx loaded
+            # the wall spread: 1:1:1's three walls from the curves, none for one wall
+            F = _at(cols, ("F_x", "F_y", "F_z"))
+            spread = np.max((F.max(axis=1) - F.min(axis=1)) / F.max(axis=1))
+            if loading == "1:1:1":
+                assert _pct(cells[13]) == pytest.approx(spread, abs=5e-5)
+            else:
+                assert cells[13] == ""
             t = cost["timings_s"]
             assert cost["assembly_s"] == pytest.approx(t["jacobian"] + t["residual"])
             assert 0 < cost["assembly_s"] < t["snes"]  # the SNES time holds the assemblies

@@ -307,8 +307,21 @@ class Row:
     dofs: int | None = None
     mpi_size: int | None = None
     cutbacks: int | None = None
+    #: largest (max - min) / max over the checked strains of the forces of the walls that
+    #: move at the fastest rate, when two or three do (equal walls of a symmetric loading)
+    wall_spread: float | None = None
     pareto: bool = False
     note: str = ""
+
+
+def wall_spread(F: np.ndarray | None, scene: Scene) -> float | None:
+    """See Row.wall_spread; None with fewer than two equal fastest walls or a missing force."""
+    rates = scene.loading.rates
+    equal = [i for i in moving_walls(scene) if rates[i] == max(rates)]
+    if F is None or len(equal) < 2 or not np.all(np.isfinite(F[:, equal])):
+        return None
+    f = F[:, equal]
+    return float(np.max((f.max(axis=1) - f.min(axis=1)) / np.abs(f).max(axis=1)))
 
 
 def _fe_row(res: RunResult, ref: Reference) -> Row:
@@ -332,6 +345,7 @@ def _fe_row(res: RunResult, ref: Reference) -> Row:
             "solve": 1e3 * c["linear_solve_s"] / its,
             "history": 1e3 * c["history_s"] / its,
         }
+    row.wall_spread = wall_spread(res.value(), run.scene)
     if ref.forces is not None:
         err = relative_errors(res.value(), ref.forces, moving_walls(run.scene))
         row.errors = [float(e) for e in err]
@@ -476,6 +490,10 @@ def _abs_pct(e: float | None) -> str:
     return _pct(e) if e is None or not np.isfinite(e) or e == 0.0 else f"{100 * e:.2f} %"
 
 
+def _spread(v: float | None) -> str:
+    return "" if v is None else f"{100 * v:.2f} %"
+
+
 def _num(v, spec) -> str:
     return "" if v is None else format(v, spec)
 
@@ -542,7 +560,10 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         "the run's process (per process: the largest of its MPI ranks), including Python, "
         "the libraries and the JIT-compiled forms (their generation too on a cold cache; the "
         "sweep compiles each kind of run's forms in an untimed warm-up run first). Pareto: "
-        "no other row of the loading is as fast and as accurate (`*`).",
+        "no other row of the loading is as fast and as accurate (`*`). Wall spread: the largest "
+        "(max - min) / max over the checked strains of the forces of the equal fastest walls "
+        "(1:1:1: all three; the problem is symmetric, so the spread is discretisation error: the "
+        "mesh's asymmetry and the step path).",
     ]
     if front.fit is not None:
         lines += [
@@ -551,7 +572,8 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
         ]
     head = (
         "| point | " + " | ".join(f"err {s:g}" for s in front.strains) + " | max | wall s | "
-        "setup s | Newton its | ms/it | assembly | solve | history | peak MB | dofs | Pareto |"
+        "setup s | Newton its | ms/it | assembly | solve | history | peak MB | dofs | "
+        "wall spread | Pareto |"
     )
     for loading, ref in front.references.items():
         lines += ["", f"## {loading}", "", f"Reference: {ref.how}."]
@@ -574,7 +596,7 @@ def markdown(front: Front, command: str, meta: dict[str, Any]) -> str:
                 f"{_num(r.newton_iterations, 'd')} | {_num(ms.get('total'), '.1f')} | "
                 f"{_num(ms.get('assembly'), '.1f')} | {_num(ms.get('solve'), '.1f')} | "
                 f"{_num(ms.get('history'), '.1f')} | {_num(r.peak_rss_mb, '.0f')} | "
-                f"{_num(r.dofs, 'd')} | {'*' if r.pareto else ''} |"
+                f"{_num(r.dofs, 'd')} | {_spread(r.wall_spread)} | {'*' if r.pareto else ''} |"
             )
         notes = [f"{r.point}: {r.note}" for r in front.rows if r.loading == loading and r.note]
         if notes:
