@@ -418,11 +418,19 @@ def test_step_series_observed_order(tmp_path):
 
 
 def test_reference_pending_single_and_unnested(tmp_path):
-    """A missing reference run makes the reference pending (no errors); one step size is the
+    """The finest sub-steps not yet run (a sweep run in parts): the reference comes from the
+    finest that have (12 and 6 sub-steps: still exactly F*) and says what it waits for; no
+    run of the anchor's scene at all makes it pending (no errors); one step size is the
     finest run itself; sequences whose ratio differs between intervals are not extrapolated."""
     (tmp_path / "s.toml").write_text(SYNTH)
     sweep = load_sweep(tmp_path / "s.toml")
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=("rich", "h0.05_de0.0025")))
+    np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)
+    assert set(ref.points) == {"h0.05_de0.005", "h0.05_de0.01"}
+    assert "not yet run: h0.05_de0.0025 or rich; the reference moves" in ref.how
+    assert ref.observed_order is None  # two levels left
+    every = ("rich", "h0.05_de0.0025", "h0.05_de0.005", "h0.05_de0.01")
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=every))
     assert ref.forces is None and ref.how.startswith("pending")
     single = SYNTH.split("[grid]")[0] + '[[point]]\n"mesh.size" = 0.05\n'
     (tmp_path / "one.toml").write_text(single)

@@ -162,24 +162,29 @@ def reference_for(sweep: Sweep, loading: str, results: dict[str, RunResult]) -> 
 
     m = anchor.scene.mesh
     mesh = f"mesh {m.size:g} mm, pole {m.resolved_pole_size():g} mm, P{m.degree}"
+    # A sweep run in parts: sub-step sequences whose runs have not completed yet are left
+    # out, and the text says so (the reference moves when they complete).
+    available = [c for c in finest if value(c)[0] is not None]
+    if not available:
+        return Reference(loading, None, f"pending: {value(finest[0])[1]} has not completed")
+    pending = [value(c)[1] for c in finest[: finest.index(available[0])]]
+    later = f" (not yet run: {', '.join(pending)}; the reference moves when it completes)"
+    later = later if pending else ""
+    finest = available
     F1, p1 = value(finest[0])
-    if F1 is None:
-        return Reference(loading, None, f"pending: {p1} has not completed")
     n1 = sum(finest[0])
     if len(finest) == 1:
         how = (
             f"the finest run, {p1} ({mesh}, {n1} sub-steps); no other step size of the same "
-            "scene to extrapolate from"
+            "scene to extrapolate from" + later
         )
         return Reference(loading, F1, how, (p1,))
     F2, p2 = value(finest[1])
-    if F2 is None:
-        return Reference(loading, None, f"pending: {p2} has not completed")
     ratios = np.array(finest[0]) / np.array(finest[1])
     if not np.allclose(ratios, ratios[0], rtol=1e-12, atol=0.0):
         how = (
             f"the finest run, {p1} ({mesh}, {n1} sub-steps), not extrapolated: its sub-steps "
-            f"and those of {p2} are not in the same ratio in every interval"
+            f"and those of {p2} are not in the same ratio in every interval" + later
         )
         return Reference(loading, F1, how, (p1,))
     r = float(ratios[0])
@@ -205,6 +210,7 @@ def reference_for(sweep: Sweep, loading: str, results: dict[str, RunResult]) -> 
     cutbacks = sum(results[x.name].cost["cutbacks"] for x in group if results[x.name].completed)
     if cutbacks:
         how += f" ({cutbacks} cutbacks in these runs: their sequences are not exactly nested)"
+    how += later
     return Reference(loading, forces, how, (p1, p2), order)
 
 
