@@ -81,11 +81,13 @@ __all__ = [
     "ExtendedFit",
     "ExtendedSolution",
     "ImpingementState",
+    "box_forces",
     "box_volume_ratio",
     "bulk_asymptote_forces",
     "extended_forces",
     "extended_law_text",
     "extended_response",
+    "extended_state",
     "fit_extended",
     "impingement_state",
     "linear_volumetric_pressure",
@@ -247,7 +249,7 @@ def extended_forces(
     """
     r = np.asarray(r, float)
     J, phi, P = extended_state(r, state, R0, kappa, H, beta)
-    return _box_forces(r, state, R0, J, phi, P, deviator), J, phi
+    return box_forces(r, state, R0, J, phi, P, deviator), J, phi
 
 
 def extended_state(
@@ -265,7 +267,15 @@ def extended_state(
     return J, phi, P
 
 
-def _box_forces(r, state, R0, J, phi, P, deviator=None) -> np.ndarray:
+def box_forces(
+    r: ArrayLike,
+    state: ImpingementState,
+    R0: float,
+    J: ArrayLike,
+    phi: ArrayLike,
+    P: ArrayLike,
+    deviator: ArrayLike | None = None,
+) -> np.ndarray:
     """Eq. (d): the faces' shares of 1.5 P J V0 / r, blended from the impingement weights
     to the filled box's (1/3 each, plus s_i / 3P with the deviator)."""
     V0 = 4.0 * np.pi * R0**3 / 3.0
@@ -334,7 +344,7 @@ def extended_response(
                 np.concatenate([[state.J], Je]),
                 yield_measure,
             )[1:]
-        F[past] = _box_forces(r[past], state, R0, Je, ph, P, s)
+        F[past] = box_forces(r[past], state, R0, Je, ph, P, s)
         J[past], phi[past] = Je, ph
     return ExtendedSolution(F, J, phi, past, lim)
 
