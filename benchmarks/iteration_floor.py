@@ -62,17 +62,13 @@ def floor_parts(problem) -> dict[str, float]:
     from petsc4py import PETSc  # after sphere_triax.compat (dolfinx_solver first)
 
     saved_t, saved_n = dict(problem.timings), dict(problem.evaluations)
-    jac, res = [], []
-
-    def assemble():
+    trials = []
+    for _ in range(3):  # per trial the slowest rank, then the best trial (as best_of)
         before = dict(problem.timings)
         problem.assemble_system()
-        jac.append(problem.timings["jacobian"] - before["jacobian"])
-        res.append(problem.timings["residual"] - before["residual"])
-
-    best_of(3, assemble)
-    t_jac = MPI.COMM_WORLD.allreduce(min(jac), op=MPI.MAX)
-    t_res = MPI.COMM_WORLD.allreduce(min(res), op=MPI.MAX)
+        mine = [problem.timings[k] - before[k] for k in ("jacobian", "residual")]
+        trials.append([MPI.COMM_WORLD.allreduce(t, op=MPI.MAX) for t in mine])
+    t_jac, t_res = (min(column) for column in zip(*trials, strict=True))
     problem.timings.update(saved_t)
     problem.evaluations.update(saved_n)
 

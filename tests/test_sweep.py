@@ -385,13 +385,15 @@ def test_reference_extrapolates_the_finest_mesh_exactly(tmp_path):
 
 def test_step_series_observed_order(tmp_path):
     """Forces F(h) = F* (1 - c h^p), p = 1 on 0.05 mm and p = 0.5 on 0.1 mm: each mesh's
-    three nested steps (0.01, 0.005, 0.0025; 0.001 does not nest, the Richardson point is
-    no plain run) give the order p at every strain, and the differences
+    three nested steps (0.01, 0.005, 0.0025; 0.001 and 0.02 do not nest, the Richardson point
+    is no plain run) give the order p at every strain, and the differences
     F(h) - F(h/2) = -c (h^p - (h/2)^p) F* over F_ref, derived here by hand; a cutback is
     shown per run; front.md gets its own section."""
     from sphere_triax.front import series_markdown, step_series
 
-    (tmp_path / "s.toml").write_text(SYNTH)
+    # a coarsest step that nests with nothing (0.02: 2 sub-steps per interval, 0.01: 3)
+    extra = '[[point]]\n"mesh.size" = 0.05\n"solver.max_strain_increment" = 0.02\n'
+    (tmp_path / "s.toml").write_text(SYNTH + extra)
     sweep = load_sweep(tmp_path / "s.toml")
     order = {0.05: 1.0, 0.1: 0.5}
     results = _synthetic(sweep)
@@ -427,8 +429,12 @@ def test_reference_pending_single_and_unnested(tmp_path):
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=("rich", "h0.05_de0.0025")))
     np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)
     assert set(ref.points) == {"h0.05_de0.005", "h0.05_de0.01"}
-    assert "not yet run: h0.05_de0.0025 or rich; the reference moves" in ref.how
+    assert "not completed yet: h0.05_de0.0025 or rich; the reference changes" in ref.how
     assert ref.observed_order is None  # two levels left
+    ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=("rich", "h0.05_de0.005")))
+    np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)  # 24 and 6 sub-steps, r = 4
+    assert "F_ref = (4 F[h0.05_de0.0025] - F[h0.05_de0.01]) / 3" in ref.how
+    assert "not completed yet: h0.05_de0.005 or rich" in ref.how  # the middle one
     every = ("rich", "h0.05_de0.0025", "h0.05_de0.005", "h0.05_de0.01")
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=every))
     assert ref.forces is None and ref.how.startswith("pending")

@@ -11,8 +11,13 @@ solver.max_strain_increment and solver.richardson give sub-step sequences (a Ric
 gives two: F(h) and F(2h) = 2 F - F_est); the two finest, if each reported interval has r
 times the sub-steps in one as in the other, give the first-order Richardson extrapolation
 F_ref = (r F_fine - F_coarse) / (r - 1) (the load-step error is first order:
-benchmarks/results/step_accuracy.md). Otherwise F_ref is the finest run's force. The mesh
-error of the anchor is not extrapolated; the table says which runs the reference is.
+benchmarks/results/step_accuracy.md; a third sequence gives the observed order). Otherwise
+F_ref is the finest run's force. In a sweep run in parts, sequences whose runs have not
+completed are left out and the text names them. The mesh error of the anchor is not
+extrapolated; the table says which runs the reference is.
+
+Step convergence: every set of three or more plain runs of one scene whose sub-steps halve
+exactly gives F(h) - F(h/2) and the observed order per checked strain (its own section).
 
 Error of a run at a checked strain: F / F_ref - 1 for the moving wall with the largest
 |F / F_ref - 1|, with its sign (a Richardson run: its extrapolated force). The plot and the
@@ -167,9 +172,14 @@ def reference_for(sweep: Sweep, loading: str, results: dict[str, RunResult]) -> 
     available = [c for c in finest if value(c)[0] is not None]
     if not available:
         return Reference(loading, None, f"pending: {value(finest[0])[1]} has not completed")
-    pending = [value(c)[1] for c in finest[: finest.index(available[0])]]
-    later = f" (not yet run: {', '.join(pending)}; the reference moves when it completes)"
-    later = later if pending else ""
+    # every sequence finer than the coarser of the two used moves the reference once done
+    used = available[:2]
+    pending = [value(c)[1] for c in finest if c not in available and sum(c) > sum(used[-1])]
+    later = (
+        f" (not completed yet: {', '.join(pending)}; the reference changes when they complete)"
+        if pending
+        else ""
+    )
     finest = available
     F1, p1 = value(finest[0])
     n1 = sum(finest[0])
@@ -248,17 +258,20 @@ def step_series(sweep: Sweep, loading: str, results: dict[str, RunResult], ref: 
     for _, runs in groups:
         runs.sort(key=lambda r: -r.scene.solver.max_strain_increment)
         counts = [np.array(substep_counts(r.scene, sweep.strains)[0][0]) for r in runs]
-        chain = [0]
-        for k in range(1, len(runs)):
-            if np.array_equal(counts[k], 2 * counts[chain[-1]]):
-                chain.append(k)
+        chain: list[int] = []
+        for start in range(len(runs)):  # the longest halving chain from any start
+            links = [start]
+            for k in range(start + 1, len(runs)):
+                if np.array_equal(counts[k], 2 * counts[links[-1]]):
+                    links.append(k)
+            chain = links if len(links) > len(chain) else chain
         if len(chain) < 3:
             continue
         chosen = [runs[k] for k in chain]
         axis = _fastest(chosen[0].scene)
         F = np.array([results[r.name].forces[:, axis] for r in chosen])  # (levels, strains)
-        diffs = (F[:-1] - F[1:]) / ref.forces[:, axis]
         with np.errstate(divide="ignore", invalid="ignore"):
+            diffs = (F[:-1] - F[1:]) / ref.forces[:, axis]
             orders = np.log2(np.abs(diffs[:-1] / diffs[1:]))
         m = chosen[0].scene.mesh
         label = f"{m.size:g} mm, pole {m.resolved_pole_size():g} mm, P{m.degree}"
@@ -327,7 +340,9 @@ def wall_spread(F: np.ndarray | None, scene: Scene) -> float | None:
     if F is None or len(equal) < 2 or not np.all(np.isfinite(F[:, equal])):
         return None
     f = F[:, equal]
-    return float(np.max((f.max(axis=1) - f.min(axis=1)) / np.abs(f).max(axis=1)))
+    top = np.abs(f).max(axis=1)
+    spread = np.divide(f.max(axis=1) - f.min(axis=1), top, out=np.zeros(len(f)), where=top > 0)
+    return float(np.max(spread))
 
 
 def _fe_row(res: RunResult, ref: Reference) -> Row:

@@ -140,7 +140,7 @@ class Contact:
 class Solver:
     """Nonlinear and linear solver; ``petsc_options`` override the presets."""
 
-    linear_solver: str = "mumps"  # "mumps" (direct LU) or "gamg" (CG + algebraic multigrid)
+    linear_solver: str = "mumps"  # "mumps" (direct LU) or "gamg" (GMRES + algebraic multigrid)
     max_newton_iterations: int = 25
     # Convergence stated as force accuracy: a nodal residual of 1e-6 N moves the wall forces
     # (10-500 N) by ~1e-9 relative; tighter tolerances only add the last Newton iteration.

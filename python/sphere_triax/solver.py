@@ -319,8 +319,8 @@ class ParticleProblem:
 
     def assemble_system(self) -> None:
         """The Jacobian into ``A`` and the residual into ``b`` at the current displacement,
-        as one Newton iteration assembles them (for measurements: benchmarks/); counted in
-        ``timings`` and ``evaluations`` like the solver's own."""
+        with the solver's own callbacks (for measurements: benchmarks/); counted in
+        ``timings`` and ``evaluations`` like the solver's own assemblies."""
         x = self.u.x.petsc_vec.copy()
         try:
             self._assemble_jacobian(None, x, self.A, None)
