@@ -46,12 +46,22 @@ LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
 MAX_FINAL_STRAIN = 0.30
 
 
+#: H / sy at which final_strain places the model's impingement: the top of the fitted range
+#: (1.69-1.85 sy here, 1.75-1.84 in the paper), since the impingement strain grows with H.
+LIMIT_HARDNESS_RATIO = 2.0
+
+
 def final_strain(rates, yield_stress, poisson, step, radius=0.5, young=1.0e4) -> float:
-    """One reported step past the model's impingement strain (at most MAX_FINAL_STRAIN)."""
+    """One reported step past the model's impingement strain at H = LIMIT_HARDNESS_RATIO sy
+    (at most MAX_FINAL_STRAIN), so that no fitted H has steps before its limit missing."""
     strain = np.arange(1, round(MAX_FINAL_STRAIN / 0.001) + 1) * 0.001
     d = np.outer(strain, np.asarray(rates) / max(rates)) * radius
     sol = wall_response(
-        d, [True] * 3, radius, 1.8 * yield_stress, float(bulk_modulus(young, poisson))
+        d,
+        [True] * 3,
+        radius,
+        LIMIT_HARDNESS_RATIO * yield_stress,
+        float(bulk_modulus(young, poisson)),
     )
     invalid = np.flatnonzero(~np.asarray(sol.valid))
     limit = strain[invalid[0]] if invalid.size else MAX_FINAL_STRAIN
@@ -65,6 +75,10 @@ class Preset:
     richardson: bool = False  # solver.richardson: the fit uses the extrapolated forces
     field_interval: int = 0
     uniaxial: bool = False  # also the unconfined uniaxial runs (not fitted; RMS comparison)
+    pole_size: float | None = None  # mesh.pole_size; None: mesh_size (no pole refinement)
+
+    def mesh(self) -> dict:
+        return {"size": self.mesh_size, "pole_size": self.pole_size or self.mesh_size}
 
 
 PRESETS = {
@@ -76,7 +90,11 @@ PRESETS = {
     # step is also the preset's reported increment: the runs now report every 0.005 and end
     # one such step past the model's impingement (up to 0.005 of strain earlier than before).
     "reference": Preset(mesh_size=0.08, strain_step=0.005, uniaxial=True),
-    "paper": Preset(mesh_size=0.05, strain_step=0.01, richardson=True, uniaxial=True),
+    # 0.1 mm (pole 0.025 mm), plain steps of 0.0025 since the front (2026-12-14): max error
+    # 1.26 / 1.01 % (uniaxial / 1:1:1) in 29 / 76 s there, against 0.76 / 1.53 % in 153 / 150 s
+    # for the former 0.05 mm, steps 0.01 with Richardson (benchmarks/results/front, points
+    # h0.1_pole0.025_de0.0025 and preset_paper)
+    "paper": Preset(mesh_size=0.1, pole_size=0.025, strain_step=0.0025, uniaxial=True),
 }
 
 
@@ -100,7 +118,7 @@ def study_scenes(preset: str, materials=None, loadings=None) -> dict[str, Scene]
                 {
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
-                    "mesh": {"size": p.mesh_size, "pole_size": p.mesh_size},
+                    "mesh": p.mesh(),
                     "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
                     "output": {"field_interval": p.field_interval},
                 }
@@ -136,7 +154,7 @@ def uniaxial_scenes(
                     "final_strain": steps * p.strain_step,
                     "steps": steps,
                 },
-                "mesh": {"size": p.mesh_size, "pole_size": p.mesh_size},
+                "mesh": p.mesh(),
                 "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
                 "output": {"field_interval": p.field_interval},
             }
