@@ -19,22 +19,22 @@ from sphere_triax.analysis.table1 import PAPER_TABLE1
 pytestmark = pytest.mark.mpi
 
 # Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
-# in benchmarks/results/table1_presets.md, same machine, same code, both presets with
-# Richardson extrapolation of the load step):
-#   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.05 mm,
-#              steps 0.01 and 0.02, `make paper`) against the paper;
+# in benchmarks/results/table1_presets.md, same machine, same code):
+#   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.1 mm, pole
+#              0.025 mm, plain steps of 0.0025 since 2026-12-14, `make paper`) against the paper;
 #   d_coarse = |H_ci - H_paper_preset| / H_paper_preset: the CI preset's discretisation error;
 #   tolerance = d_paper + d_coarse, rounded up to the next 0.5 %.
-#     (100, 0.3): 1.01 % + 0.59 % = 1.60 % -> 2.0 %
-#     (100, 0.4): 0.43 % + 1.87 % = 2.30 % -> 2.5 %
-#     (200, 0.3): 1.81 % + 0.35 % = 2.16 % -> 2.5 %
-#     (200, 0.4): 0.83 % + 0.55 % = 1.38 % -> 1.5 %
-# The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13). Before Richardson in
-# both presets the tolerances were 4.0, 4.5, 2.5, 4.5 % (plain paper preset 1.8-3.3 % low).
+#     (100, 0.3): 1.16 % + 0.44 % = 1.60 % -> 2.0 %
+#     (100, 0.4): 0.65 % + 1.64 % = 2.30 % -> 2.5 %
+#     (200, 0.3): 1.63 % + 0.17 % = 1.79 % -> 2.0 %
+#     (200, 0.4): 0.74 % + 0.64 % = 1.38 % -> 1.5 %
+# The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13). With the former paper
+# preset (0.05 mm, steps 0.01, Richardson) the same rule gave 2.0, 2.5, 2.5, 1.5 %; before
+# Richardson in both presets, 4.0, 4.5, 2.5, 4.5 %.
 TOLERANCE = {
     (100.0, 0.3): 0.020,
     (100.0, 0.4): 0.025,
-    (200.0, 0.3): 0.025,
+    (200.0, 0.3): 0.020,
     (200.0, 0.4): 0.015,
 }
 
