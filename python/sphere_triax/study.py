@@ -84,7 +84,7 @@ class Preset:
 PRESETS = {
     "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True, uniaxial=True),
     # formerly "medium" (0.08 mm, steps 0.01); steps of 0.005 since the front (2026-12-14):
-    # max error 2.45 / 2.54 % (uniaxial / 1:1:1) in 11 / 16 s there, against 4.35 / 3.61 %
+    # max error 2.54 / 2.07 % (uniaxial / 1:1:1) in 11 / 16 s there, against 4.44 / 3.65 %
     # in 12 / 17 s at 0.01 (benchmarks/results/front, points h0.08_pole0.08_de0.005 and
     # old_preset_reference; the front checks every 0.05, so it measures the sub-step). The
     # step is also the preset's reported increment: the runs now report every 0.005 and end

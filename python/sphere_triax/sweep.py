@@ -451,7 +451,7 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
             return None
         if cost.get("status") != status:
             return None
-    except (OSError, ValueError, KeyError, TypeError, SceneError, tomllib.TOMLDecodeError):
+    except (OSError, ValueError, KeyError, TypeError, SceneError):  # TOMLDecodeError: a ValueError
         return None
     return cost
 
