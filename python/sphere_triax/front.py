@@ -512,7 +512,7 @@ def _abs_pct(e: float | None) -> str:
 
 
 def _spread(v: float | None) -> str:
-    return "" if v is None else f"{100 * v:.2f} %"
+    return "" if v is None else _abs_pct(v)
 
 
 def _num(v, spec) -> str:

@@ -254,7 +254,8 @@ def run_loading(
                 result.iterations,
                 cutbacks,
             )
-            if 0.5 * dt_try < floor * (1 - 1e-9) and retries > 0:
+            at_floor = 0.5 * dt_try < floor * (1 - 1e-9)
+            if at_floor and retries > 0:
                 retries -= 1
                 nominal, floor = 0.5 * nominal, 0.5 * floor
                 state0, previous, t, its_start, substeps_start = start
@@ -272,7 +273,7 @@ def run_loading(
                     INTERVAL_RETRIES,
                 )
                 continue
-            if 0.5 * dt_try < floor * (1 - 1e-9):
+            if at_floor:
                 dt = dt_try  # a resume tries this sub-step again (with other options, say)
                 outcome.state = state_now(k)
                 strain_now = scene.loading.strain_at(t / scene.time_scale())
