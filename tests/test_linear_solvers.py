@@ -28,3 +28,52 @@ def test_gamg_matches_mumps():
         forces[ls] = np.array([r.force for r in outcome.records])
     scale = np.abs(forces["mumps"]).max()
     assert np.abs(forces["gamg"] - forces["mumps"]).max() <= 1e-7 * scale
+
+
+def _tiny_elastic_scene(linear_solver: str):
+    return scene_from_dict(
+        {
+            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.01, "steps": 1},
+            "mesh": {"size": 0.2, "pole_size": 0.2},
+            "solver": {"linear_solver": linear_solver},
+        }
+    )
+
+
+def test_auto_picks_by_size_and_records_the_choice(tmp_path, monkeypatch):
+    """'auto' (the default) resolves from the dof count, the law and the process count;
+    the run records what it used, and GAMG gets its near-nullspace."""
+    import json
+
+    from sphere_triax import solver
+
+    assert scene_from_dict({}).solver.linear_solver == "auto"
+    outcome, problem = simulate(_tiny_elastic_scene("auto"), tmp_path / "small")
+    assert outcome.completed
+    assert problem.num_dofs() < solver.GAMG_ABOVE_DOFS[("elastic", 1)]
+    assert problem.linear_solver == "mumps" and problem.options["pc_type"] == "lu"
+    assert json.loads((tmp_path / "small" / "run.json").read_text())["linear_solver"] == "mumps"
+
+    monkeypatch.setitem(solver.GAMG_ABOVE_DOFS, ("elastic", 1), 10)
+    monkeypatch.setitem(solver.GAMG_ABOVE_DOFS, ("elastic", 2), 10)
+    outcome, problem = simulate(_tiny_elastic_scene("auto"), tmp_path / "large")
+    assert outcome.completed
+    assert problem.linear_solver == "gamg" and problem.options["pc_type"] == "gamg"
+    assert problem.A.getNearNullSpace() is not None
+    assert json.loads((tmp_path / "large" / "run.json").read_text())["linear_solver"] == "gamg"
+    # a named solver is never overridden
+    _, problem = simulate(_tiny_elastic_scene("mumps"))
+    assert problem.linear_solver == "mumps"
+
+
+def test_choose_linear_solver_by_law_and_ranks():
+    """The table is indexed by law and min(ranks, 2); names pass through."""
+    from sphere_triax.solver import GAMG_ABOVE_DOFS, choose_linear_solver
+
+    for law, plastic in (("elastic", False), ("plastic", True)):
+        for ranks in (1, 2, 64):
+            above = GAMG_ABOVE_DOFS[(law, min(ranks, 2))]
+            assert choose_linear_solver("auto", above, plastic, ranks) == "mumps"
+            assert choose_linear_solver("auto", above + 1, plastic, ranks) == "gamg"
+            assert choose_linear_solver("mumps", 10 * above, plastic, ranks) == "mumps"
+            assert choose_linear_solver("gamg", 10, plastic, ranks) == "gamg"

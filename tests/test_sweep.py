@@ -111,10 +111,13 @@ def _pct(cell: str) -> float:
 
 
 def _expected_errors(out, loading):
-    """Reference 2 F(0.005) - F(0.01) from curves.csv, errors of both runs, by hand."""
+    """Reference 2 F(0.005) - F(0.01) from curves.csv (1:1:1: its three walls' mean, the
+    exact solution's symmetry), errors of both runs, by hand."""
     walls = [2] if loading == "uniaxial" else [0, 1, 2]
     F = {p: _at(_curves(out, p, loading), ("F_x", "F_y", "F_z")) for p in POINTS}
     ref = 2 * F["fine"] - F["de0.01"]
+    if loading != "uniaxial":
+        ref = np.repeat(ref.mean(axis=1, keepdims=True), 3, axis=1)
     errors = {}
     for p in POINTS:
         rel = F[p][:, walls] / ref[:, walls] - 1
@@ -356,6 +359,35 @@ def _synthetic(sweep, missing=()):
         res = RunResult(run, None if run.point in missing else cost, F_LIMIT * (1 - 2 * h), est)
         results[run.name] = res
     return results
+
+
+def test_reference_averages_walls_of_equal_rate(tmp_path):
+    """1:1:1's reference is the mean of its three walls, 1:1:0.5's of x and y only (z is its
+    own); the spread before averaging is named."""
+    from sphere_triax.front import equal_rate_groups, symmetrised
+
+    text = SYNTH.replace(
+        'uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}',
+        '"1:1:1" = {rates = [1.0, 1.0, 1.0]}\n"1:1:0.5" = {rates = [1.0, 1.0, 0.5]}',
+    )
+    (tmp_path / "s.toml").write_text(text)
+    sweep = load_sweep(tmp_path / "s.toml")
+    skew = np.array([[9.0, 10.0, 11.0], [24.0, 25.0, 26.0]])
+    results = {}
+    for run in sweep.runs:
+        cost = {"status": "completed", "wall_s": 1.0, "cutbacks": 0, "newton_iterations": 1}
+        h = run.scene.solver.max_strain_increment
+        est = skew.copy() if run.scene.solver.richardson else None
+        results[run.name] = RunResult(run, cost, skew * (1 - 2 * h), est)
+    ref = reference_for(sweep, "1:1:1", results)
+    np.testing.assert_allclose(ref.forces, [[10.0] * 3, [25.0] * 3], rtol=1e-13)
+    assert "averaged over the walls of equal rate (x, y, z)" in ref.how
+    assert "up to 18.18 %" in ref.how  # (11 - 9) / 11
+    ref = reference_for(sweep, "1:1:0.5", results)
+    np.testing.assert_allclose(ref.forces, [[9.5, 9.5, 11.0], [24.5, 24.5, 26.0]], rtol=1e-13)
+    one = next(r for r in sweep.runs if r.loading == "1:1:0.5").scene
+    assert equal_rate_groups(one) == [[0, 1]]
+    np.testing.assert_array_equal(symmetrised(skew, one)[:, 2], skew[:, 2])
 
 
 def test_reference_extrapolates_the_finest_mesh_exactly(tmp_path):

@@ -1,6 +1,12 @@
-"""A variant of the law past impingement, measured and not adopted (stage4.md): the blend
-of past_impingement.py starts earlier, at lam x the model's impingement strain (from the
-paper law's state there), with beta and gamma refitted for each lam.
+"""A variant of the former law past impingement, measured and not adopted (stage4.md,
+2026-12-14 session 5): its blend starts earlier, at lam x the model's impingement strain (from
+the paper law's state there), with beta and gamma refitted for each lam.
+
+The former law (replaced in past_impingement.py by the box-confinement law on 2026-12-14) is
+copied here, so that the measurement stays reproducible: from the onset state (J_on, P_on,
+split w_on, void v_on = J_box(r_on) - J_on), solve J + v_on exp(-(p(J) - p(J_on))/(beta H))
+= J_box, phi = 1 - (J_box - J)/v_on, P = p(J) + (1 - phi)(P_on - p(J_on)), then the package's
+box_deviator and box_forces (Eqs. c and 6, unchanged).
 
     .venv/bin/python benchmarks/stage4/earlier_onset.py RUNS_DIR   # the folders sy100_nu0.3_*
 """
@@ -21,6 +27,22 @@ from sphere_triax.analysis.truncated_sphere import (
 )
 
 
+def former_state(r, state, R0, kappa, H, beta):
+    """J, phi, P of the former law (beta void) from the paper law's state at the onset."""
+    p = pi.volumetric_pressure
+    Jb = pi.box_volume_ratio(r, R0)
+    v_on = pi.box_volume_ratio(state.r, R0) - state.J
+    lo, hi = np.full(Jb.shape, 1e-9), Jb.copy()
+    for _ in range(100):  # bisection: the left side increases with J
+        mid = 0.5 * (lo + hi)
+        with np.errstate(over="ignore"):
+            g = mid + v_on * np.exp(-(p(mid, kappa) - p(state.J, kappa)) / (beta * H)) - Jb
+        lo, hi = np.where(g < 0, mid, lo), np.where(g < 0, hi, mid)
+    J = 0.5 * (lo + hi)
+    phi = 1.0 - (Jb - J) / v_on
+    return J, phi, p(J, kappa) + (1.0 - phi) * (state.P - p(state.J, kappa))
+
+
 def response(d, walls, R0, H, kappa, beta, lam, sy, G):
     sol = wall_response(d, walls, R0, H, kappa)
     lim = model_limit(d, walls, R0, H, kappa, "first_order", extrapolate=False)
@@ -39,7 +61,7 @@ def response(d, walls, R0, H, kappa, beta, lam, sy, G):
     state = pi.impingement_state(R0 - d_on, R0, H, kappa)
     after = strain > s_on + 1e-12
     r = R0 - d
-    Je, ph, P = pi.extended_state(r[after], state, R0, kappa, H, beta)
+    Je, ph, P = former_state(r[after], state, R0, kappa, H, beta)
     rr = np.vstack([state.r[None, :], r[after]])
     s = pi.box_deviator(
         rr, np.concatenate([[0.0], ph]), G, sy, np.concatenate([[state.J], Je]), "kirchhoff"

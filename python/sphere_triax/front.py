@@ -19,6 +19,9 @@ extrapolated; the table says which runs the reference is.
 Step convergence: every set of three or more plain runs of one scene whose sub-steps halve
 exactly gives F(h) - F(h/2) and the observed order per checked strain (its own section).
 
+Walls of equal rate (all three of 1:1:1) get the mean of their reference forces: the exact
+solution loads them equally, and the mean drops the anchor mesh's asymmetric error.
+
 Error of a run at a checked strain: F / F_ref - 1 for the moving wall with the largest
 |F / F_ref - 1|, with its sign (a Richardson run: its extrapolated force). The plot and the
 Pareto set use the largest |error| over the checked strains, against the run's wall time.
@@ -141,9 +144,49 @@ class Reference:
     observed_order: list[float] | None = None
 
 
+def equal_rate_groups(scene: Scene) -> list[list[int]]:
+    """Declared walls that move at the same rate, in groups of two or more: the exact
+    solution loads them equally (the octant's problem is symmetric under swapping them)."""
+    groups: dict[float, list[int]] = {}
+    for i in scene.wall_axes():
+        groups.setdefault(scene.loading.rates[i], []).append(i)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def symmetrised(forces: np.ndarray, scene: Scene) -> np.ndarray:
+    """``forces`` with each equal-rate group of walls replaced by its mean: the symmetric
+    part of a discrete solution, which drops the mesh's asymmetric error (on a free mesh the
+    three walls of 1:1:1 differ by 0.6-2 %, the wall spread)."""
+    out = np.array(forces, dtype=float, copy=True)
+    for g in equal_rate_groups(scene):
+        out[:, g] = out[:, g].mean(axis=1, keepdims=True)
+    return out
+
+
 def reference_for(sweep: Sweep, loading: str, results: dict[str, RunResult]) -> Reference:
     """The reference forces of ``loading`` (see the module docstring); ``results`` by
-    run name."""
+    run name. Walls of equal rate get the mean of their reference forces (symmetrised)."""
+    ref = _unsymmetrised_reference(sweep, loading, results)
+    if ref.forces is None:
+        return ref
+    anchor = next(r for r in sweep.runs_of(loading) if r.point == ref.points[0]).scene
+    groups = equal_rate_groups(anchor)
+    if not groups:
+        return ref
+    names = "; ".join(", ".join("xyz"[i] for i in g) for g in groups)
+    spread = wall_spread(ref.forces, anchor)
+    how = (
+        f"{ref.how}; averaged over the walls of equal rate ({names}), which the exact "
+        "solution loads equally"
+    )
+    if spread is not None:
+        how += f" (the spread of the fastest ones before averaging: up to {_abs_pct(spread)})"
+    return dataclasses.replace(ref, forces=symmetrised(ref.forces, anchor), how=how)
+
+
+def _unsymmetrised_reference(
+    sweep: Sweep, loading: str, results: dict[str, RunResult]
+) -> Reference:
     runs = sweep.runs_of(loading)
     if sweep.reference is not None:
         anchor = next(r for r in runs if r.point == sweep.reference)

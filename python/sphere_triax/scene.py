@@ -116,6 +116,10 @@ class Mesh:
     pole_size: float | None = None  # mm; None = size / 4
     pole_radius: float | None = None  # mm; None = 3 size
     quadrature_degree: int | None = None  # None: 2 * degree - 1 (>= 2)
+    # Mesh one third of the octant and rotate it twice about (1, 1, 1), so the mesh maps
+    # onto itself under x -> y -> z (mesh.py); the pole refinement is then on all three
+    # poles, whichever walls the scene declares.
+    symmetric: bool = False
 
     def resolved_pole_size(self) -> float:
         return self.size / 4 if self.pole_size is None else self.pole_size
@@ -140,7 +144,9 @@ class Contact:
 class Solver:
     """Nonlinear and linear solver; ``petsc_options`` override the presets."""
 
-    linear_solver: str = "mumps"  # "mumps" (direct LU) or "gamg" (GMRES + algebraic multigrid)
+    # "auto" (by size, law and process count: solver.choose_linear_solver), "mumps" (direct
+    # LU) or "gamg" (GMRES + algebraic multigrid)
+    linear_solver: str = "auto"
     max_newton_iterations: int = 25
     # Convergence stated as force accuracy: a nodal residual of 1e-6 N moves the wall forces
     # (10-500 N) by ~1e-9 relative; tighter tolerances only add the last Newton iteration.
@@ -405,8 +411,8 @@ def _validate(scene: Scene) -> None:
         _fail("mesh.quadrature_degree", f"must be in [1, 12], got {me.quadrature_degree}")
     if c.penalty_factor <= 0:
         _fail("contact.penalty_factor", f"must be > 0, got {c.penalty_factor}")
-    if s.linear_solver not in ("mumps", "gamg"):
-        _fail("solver.linear_solver", f"must be 'mumps' or 'gamg', got {s.linear_solver!r}")
+    if s.linear_solver not in ("auto", "mumps", "gamg"):
+        _fail("solver.linear_solver", f"must be 'auto', 'mumps' or 'gamg', got {s.linear_solver!r}")
     if s.max_newton_iterations < 1:
         _fail("solver.max_newton_iterations", f"must be >= 1, got {s.max_newton_iterations}")
     if s.rtol <= 0 or s.atol <= 0:

@@ -5,7 +5,8 @@ penalty term per declared wall, symmetry conditions on the three planes. An elas
 allocates no plastic history. The whole evolving state (displacement, history fields,
 time) is copied by :meth:`ParticleProblem.checkpoint` and put back by
 :meth:`ParticleProblem.restore`, which is what load-step cutbacks and restarts build on;
-the linear solver is a PETSc option set (MUMPS LU, or Krylov with GAMG) chosen by the scene.
+the linear solver is a PETSc option set (MUMPS LU, or Krylov with GAMG) named by the scene or
+chosen by size from the measured crossover.
 
 Units: mm, N, MPa, s.
 """
@@ -52,9 +53,36 @@ LINEAR_SOLVERS = {
 }
 
 
-def petsc_options(scene: Scene, extra: dict[str, str] | None = None) -> dict[str, str]:
-    """The resolved SNES/KSP options: presets, then the scene's, then the command line's."""
+#: Global dof counts above which GMRES + GAMG costs less per Newton iteration than MUMPS, by
+#: law and process count, from the measured crossover (benchmarks/solver_crossover.py,
+#: benchmarks/results/solver_crossover.md). Beyond two processes the two-process value
+#: holds (not measured: MUMPS scales worse with more processes, so it is conservative).
+GAMG_ABOVE_DOFS = {
+    ("elastic", 1): 45_000,
+    ("elastic", 2): 45_000,
+    ("plastic", 1): 10**9,
+    ("plastic", 2): 10**9,
+}
+
+
+def choose_linear_solver(requested: str, num_dofs: int, plastic: bool, ranks: int) -> str:
+    """``requested`` unless it is "auto"; then the cheaper one per Newton iteration at this
+    size (GAMG_ABOVE_DOFS). Both solve to the same forces (GAMG to ksp_rtol 1e-10)."""
+    if requested != "auto":
+        return requested
+    above = GAMG_ABOVE_DOFS[("plastic" if plastic else "elastic", min(ranks, 2))]
+    return "gamg" if num_dofs > above else "mumps"
+
+
+def petsc_options(
+    scene: Scene, extra: dict[str, str] | None = None, linear_solver: str | None = None
+) -> dict[str, str]:
+    """The resolved SNES/KSP options: presets, then the scene's, then the command line's.
+    ``linear_solver`` is the resolved choice (required when the scene says "auto")."""
     s = scene.solver
+    linear_solver = linear_solver or s.linear_solver
+    if linear_solver not in LINEAR_SOLVERS:
+        raise ValueError(f"linear solver {linear_solver!r} is not resolved (choose_linear_solver)")
     opts = {
         "snes_type": "newtonls",
         "snes_linesearch_type": s.line_search,
@@ -68,7 +96,7 @@ def petsc_options(scene: Scene, extra: dict[str, str] | None = None) -> dict[str
         "snes_max_it": str(s.max_newton_iterations),
         "snes_divergence_tolerance": "-1",
     }
-    opts.update(LINEAR_SOLVERS[s.linear_solver])
+    opts.update(LINEAR_SOLVERS[linear_solver])
     opts.update(s.petsc_options)
     opts.update(extra or {})
     return opts
@@ -191,7 +219,11 @@ class ParticleProblem:
         self.timings = dict.fromkeys(("residual", "jacobian", "snes", "history"), 0.0)
         #: how often each was assembled (the line search adds residual evaluations)
         self.evaluations = dict.fromkeys(("residual", "jacobian"), 0)
-        self.options = petsc_options(scene, extra_options)
+        #: the linear solver used: the scene's, or for "auto" the one chosen by size
+        self.linear_solver = choose_linear_solver(
+            scene.solver.linear_solver, self.num_dofs(), scene.plastic, self.comm.size
+        )
+        self.options = petsc_options(scene, extra_options, self.linear_solver)
         self._make_snes()
 
     # -- construction -------------------------------------------------------------------
@@ -250,7 +282,7 @@ class ParticleProblem:
         snes.setFunction(self._assemble_residual, self.b)
         snes.setJacobian(self._assemble_jacobian, self.A, self.A)
         snes.setFromOptions()
-        if self.scene.solver.linear_solver == "gamg":
+        if self.linear_solver == "gamg":
             self.A.setNearNullSpace(self._rigid_body_modes())
         self._residual_norms: list[float] = []
         self._interrupted = 0
@@ -464,4 +496,11 @@ class ParticleProblem:
         return out
 
 
-__all__ = ["ParticleProblem", "ProblemState", "StepResult", "petsc_options"]
+__all__ = [
+    "GAMG_ABOVE_DOFS",
+    "ParticleProblem",
+    "ProblemState",
+    "StepResult",
+    "choose_linear_solver",
+    "petsc_options",
+]

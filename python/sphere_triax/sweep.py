@@ -75,6 +75,7 @@ SHORT = {
     "mesh.pole_radius": "polerad",
     "mesh.degree": "P",
     "mesh.quadrature_degree": "q",
+    "mesh.symmetric": "sym",
     "solver.max_strain_increment": "de",
     "solver.constitutive_substeps": "sub",
     "solver.richardson": "rich",

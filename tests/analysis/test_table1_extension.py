@@ -2,8 +2,8 @@
 (fits, table1.json/md, DEM files). Units: mm, N, MPa.
 
 The four Table 1 loadings are FEM-like curves made without the package (extended_reference:
-ball-in-box reference before impingement, Eqs. a-d after, at H = 182.2 MPa, beta = 0.45,
-gamma = 0.3);
+ball-in-box reference before the onset, Eqs. a-c and 6 after, at H = 182.2 MPa, A = 0.65,
+b = 0.33, gamma = 0.25);
 a uniaxial run (walls z only, the paper's unconfined loading) joins them."""
 
 import json
@@ -11,7 +11,8 @@ import json
 import numpy as np
 import pytest
 from extended_reference import (
-    BETA_TRUE,
+    A_TRUE,
+    B_TRUE,
     GAMMA_TRUE,
     H_TRUE,
     KAPPA,
@@ -28,6 +29,10 @@ from sphere_triax.analysis.report import result_dict, write_table1
 from sphere_triax.analysis.truncated_sphere import wall_response
 
 LOADINGS = ((1, 1, 1), (1, 1, 0.5), (1, 0.5, 0.5), (1, 1, 0.25))
+#: STRAINS without 0.26: there 1:0.5:0.5 is past its onset (0.259) and before its
+#: impingement (0.271), on the extended law but inside Table 1's fit range (before the model's
+#: impingement), which would bias H (182.27 instead of 182.2) and with it A and b
+GRID = STRAINS[~np.isclose(STRAINS, 0.26)]
 
 
 def write_folder(folder, rates, walls, d, F):
@@ -57,11 +62,18 @@ def result(tmp_path_factory):
     dirs = []
     for rates in LOADINGS:
         run = synthetic_run(
-            rates, H_TRUE, BETA_TRUE, np.concatenate([[0.0], STRAINS]), GAMMA_TRUE, SHEAR, YIELD
+            rates,
+            H_TRUE,
+            A_TRUE,
+            B_TRUE,
+            np.concatenate([[0.0], GRID]),
+            GAMMA_TRUE,
+            SHEAR,
+            YIELD,
         )
         name = "-".join(f"{v:g}" for v in rates)
         dirs.append(write_folder(root / name, rates, "xyz", run.d, run.F))
-    d = np.concatenate([[0.0], STRAINS])[:, None] * R0 * np.array([0.0, 0.0, 1.0])
+    d = np.concatenate([[0.0], GRID])[:, None] * R0 * np.array([0.0, 0.0, 1.0])
     walls = np.array([False, False, True])
     F = np.nan_to_num(wall_response(d, walls, R0, H_TRUE, KAPPA).forces)
     dirs.append(write_folder(root / "uniaxial", (0, 0, 1), "z", d, F))
@@ -69,15 +81,21 @@ def result(tmp_path_factory):
     return res, root
 
 
-def test_H_and_beta_recovered_from_run_folders(result):
+def test_H_A_b_gamma_recovered_from_run_folders(result):
     res, _ = result
     t = res.material(100.0, 0.3)
     assert t.fit.H == pytest.approx(H_TRUE, rel=1e-7)
-    assert t.extension["beta"] == pytest.approx(BETA_TRUE, rel=1e-5)
+    assert t.extension["void_amplitude"] == pytest.approx(A_TRUE, rel=1e-5)
+    assert t.extension["void_pressure_scale"] == pytest.approx(B_TRUE, rel=1e-5)
     assert t.extension["gamma"] == pytest.approx(GAMMA_TRUE, rel=1e-4)
     assert t.extension["target_met"] is True  # the synthetic curve is the law itself
     by_name = {r["name"]: r for r in t.extension["runs"]}
     assert by_name["1:1:1"]["n_past_steps"] >= 5
+    # the onset per loading: before impingement where the curves cross, at it on 1:1:0.25
+    assert by_name["1:1:1"]["onset_rule"] == "crossing"
+    assert by_name["1:1:1"]["onset_strain"] < by_name["1:1:1"]["impingement_strain"]
+    assert by_name["1:1:0.25"]["onset_rule"] == "impingement"
+    assert by_name["1:1:0.25"]["onset_strain"] == by_name["1:1:0.25"]["impingement_strain"]
     # the constant-H law past impingement is far off (or has no root) on these curves
     c = by_name["1:0.5:0.5"]["past"]["constant_H"]
     assert c["n_unsolved"] > 0 or c["max_rel_error"] > 0.05
@@ -94,7 +112,7 @@ def test_rms_definitions_with_and_without_the_uniaxial_run(result):
     withu = rows["contact/pooled/model_impingement/with"]
     assert (base["n_runs"], withu["n_runs"]) == (4, 5)
     # the uniaxial run's points (z wall, every loaded step) are added
-    assert withu["n_points"] - base["n_points"] == len(STRAINS)
+    assert withu["n_points"] - base["n_points"] == len(GRID)
     assert base["paper_rms"] == 5.8 and base["ratio"] == pytest.approx(base["rms"] / 5.8)
     assert "no stages.json" in rows["contact/pooled/fem_stage4/without"]["note"]
     assert len(rows) == 120
@@ -109,10 +127,14 @@ def test_files_carry_both(result, tmp_path):
     json.loads(paths["json"].read_text())
     (dem,) = write_dem_parameters(res, tmp_path)
     x = json.loads(dem.read_text())["past_impingement"]
-    assert x["calibrated"] and x["beta"] == pytest.approx(BETA_TRUE, rel=1e-5)
-    assert "p(J) = kappa/2 (1/J - J)" in x["law"]
+    assert x["calibrated"] and x["void_amplitude"] == pytest.approx(A_TRUE, rel=1e-5)
+    assert x["void_pressure_scale"] == pytest.approx(B_TRUE, rel=1e-5)
+    assert "p(J) = kappa/2 (1/J - J)" in x["law"] and "recorded once" in x["law"]
+    # the extended law is valid from the earliest onset (1:1:1's crossing, before impingement)
+    per = x["validity"]["per_loading"]
+    assert x["validity"]["strain_from"] == per["1:1:1"]["onset_strain"]
+    assert x["validity"]["strain_from"] == min(v["onset_strain"] for v in per.values())
     lims = res.material(100.0, 0.3).limits
-    assert x["validity"]["strain_from"] == pytest.approx(
-        min(lim["strain"] for lim in lims if lim["strain"] is not None)
-    )
-    assert x["validity"]["strain_to_calibrated"] == pytest.approx(STRAINS[-1])
+    assert x["validity"]["strain_from"] < min(lim["strain"] for lim in lims if lim["strain"])
+    assert "| onset strain (rule) |" in md
+    assert x["validity"]["strain_to_calibrated"] == pytest.approx(GRID[-1])

@@ -62,31 +62,35 @@ def dem_law_text(consistency: str = "first_order") -> str:
 
 
 def _extension_entry(t) -> dict:
-    """The extended law past impingement: beta, its calibration and validity range."""
+    """The extended law past impingement: A, b, gamma, their calibration and validity range."""
     x = t.extension or {}
     runs = [r for r in x.get("runs", []) if r.get("n_past_steps")]
     entry = {
         "law": extended_law_text(),
         "H": x.get("H"),
-        "beta": x.get("beta"),
-        "beta_stderr": x.get("beta_stderr"),
+        "void_amplitude": x.get("void_amplitude"),
+        "void_amplitude_stderr": x.get("void_amplitude_stderr"),
+        "void_pressure_scale": x.get("void_pressure_scale"),
+        "void_pressure_scale_stderr": x.get("void_pressure_scale_stderr"),
         "gamma": x.get("gamma"),
         "gamma_stderr": x.get("gamma_stderr"),
         "yield_stress": t.material.yield_stress,
         "shear_modulus": t.material.young / (2.0 * (1.0 + t.material.poisson)),
-        "calibrated": x.get("beta") is not None,
+        "calibrated": x.get("void_amplitude") is not None,
         "n_points_past_impingement": x.get("n_points_past", 0),
         "rel_rms_past": x.get("rel_rms_past"),
         "max_rel_error_past": x.get("max_rel_error_past"),
         "target_max_rel_error": x.get("target_max_rel_error"),
         "target_met": x.get("target_met"),
         "validity": {
-            "requires": "three wall pairs (closed box); monotone loading from the impingement "
-            "state; unloading not covered",
-            "strain_from": min((r["impingement_strain"] for r in runs), default=None),
+            "requires": "three wall pairs (closed box); monotone loading from the onset "
+            "state (recorded once); unloading not covered",
+            "strain_from": min((r["onset_strain"] for r in runs), default=None),
             "strain_to_calibrated": max((r["last_strain"] for r in runs), default=None),
             "per_loading": {
                 r["name"]: {
+                    "onset_strain": r["onset_strain"],
+                    "onset_rule": r["onset_rule"],
                     "impingement_strain": r["impingement_strain"],
                     "last_fem_strain": r["last_strain"],
                     "steps_past_impingement": r["n_past_steps"],
@@ -96,7 +100,7 @@ def _extension_entry(t) -> dict:
             },
         },
     }
-    if x.get("beta") is None:
+    if x.get("void_amplitude") is None:
         entry["note"] = f"not calibrated: {x.get('fit_error', 'no extension computed')}"
     return entry
 

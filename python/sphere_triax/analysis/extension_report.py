@@ -1,13 +1,16 @@
 """The extended law against the FEM, per loading and per stage, beside the constant-H law
 (issue 10, item 2).  Units: mm, N, MPa.
 
-Per material: beta fitted at the Table 1 H on the points past the model's impingement
-(:func:`~sphere_triax.analysis.past_impingement.fit_extended`), then for every run the RMS (N)
-and the largest relative error |F_model - F_FEM| / F_FEM of
+Per material: the void amplitude A, the void pressure scale b and the deviator's gamma
+fitted at the Table 1 H on the points past the model's impingement
+(:func:`~sphere_triax.analysis.past_impingement.fit_extended`), then for every run the onset
+strain of the extended law, the RMS (N) and the largest relative error
+|F_model - F_FEM| / F_FEM of
 
 * the constant-H law: the paper's law continued past impingement where its cubic still has
   a root (points without one are counted as ``n_unsolved``, not in the RMS);
-* the extended law: the paper's up to impingement, Eqs. (a)-(c) of past_impingement after,
+* the extended law: the paper's up to the onset (at or before impingement), Eqs. (a)-(c)
+  of past_impingement after,
 
 over the steps past impingement and over each stage of stages.json (1 elastic, 2 local
 plastic, 3 coalesced, 4 elastic volume reduction).  Where the curves have volume_ratio, the
@@ -50,11 +53,12 @@ def _stats(model, fem, mask):
 
 
 def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[str, Any]:
-    """beta and the per-loading, per-stage comparison of one material (see module docstring)."""
+    """A, b, gamma and the per-loading, per-stage comparison of one material (see module
+    docstring)."""
     out: dict[str, Any] = {"H": H, "target_max_rel_error": TARGET_REL_ERROR}
     closed = [r for r in mat.runs if r.walls.all()]
     shear = mat.young / (2.0 * (1.0 + mat.poisson))  # G, MPa
-    gamma = None
+    fit = None
     try:
         fit = fit_extended(
             closed,
@@ -65,10 +69,11 @@ def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[st
             yield_stress=mat.yield_stress,
             shear_modulus=shear,
         )
-        beta, gamma = fit.beta, fit.gamma
         out.update(
-            beta=fit.beta,
-            beta_stderr=fit.stderr["beta"],
+            void_amplitude=fit.void_amplitude,
+            void_amplitude_stderr=fit.stderr["void_amplitude"],
+            void_pressure_scale=fit.void_pressure_scale,
+            void_pressure_scale_stderr=fit.stderr["void_pressure_scale"],
             gamma=fit.gamma,
             gamma_stderr=fit.stderr.get("gamma"),
             n_points_past=fit.n_points_past,
@@ -77,8 +82,14 @@ def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[st
             fit_error=None,
         )
     except ValueError as e:
-        beta = None
-        out.update(beta=None, beta_stderr=None, n_points_past=0, fit_error=str(e))
+        out.update(
+            void_amplitude=None,
+            void_amplitude_stderr=None,
+            void_pressure_scale=None,
+            void_pressure_scale_stderr=None,
+            n_points_past=0,
+            fit_error=str(e),
+        )
     runs, pooled = [], {}
     for k, run in enumerate(mat.runs):
         const = predict_forces(run, mat.R0, mat.kappa, H, consistency)
@@ -86,10 +97,10 @@ def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[st
         entry: dict[str, Any] = {"name": run.name, "loading": mat.loadings[k]}
         strain = run.strain(mat.R0)
         entry["last_strain"] = float(strain[-1]) if strain.size else None
-        if beta is None or not run.walls.all():
+        if fit is None or not run.walls.all():
             entry["note"] = (
                 "no extended law ("
-                + ("beta not fitted" if beta is None else "needs three wall pairs")
+                + ("not fitted" if fit is None else "needs three wall pairs")
                 + ")"
             )
             runs.append(entry)
@@ -100,12 +111,15 @@ def material_extension(mat: MaterialRuns, H: float, consistency: str) -> dict[st
             mat.R0,
             H,
             mat.kappa,
-            beta,
+            fit.void_amplitude,
+            fit.void_pressure_scale,
             consistency,
             mat.yield_stress,
-            None if gamma is None else gamma * shear,
+            None if fit.gamma is None else fit.gamma * shear,
         )
         entry["impingement_strain"] = ext.limit["strain"]
+        entry["onset_strain"] = None if ext.onset is None else ext.onset["strain"]
+        entry["onset_rule"] = None if ext.onset is None else ext.onset["rule"]
         past = ext.past[:, None] & touching
         entry["n_past_steps"] = int(ext.past.sum())
         entry["past"] = {

@@ -3,9 +3,10 @@
 Units: mm, N, MPa.  Beyond the paper (Frenning 2013), whose truncated-sphere law ends at
 contact impingement (two patches meet, r_i^2 + r_j^2 <= R^2).
 
-After impingement the particle fills the box of its six walls (half-widths r_i, volume
-V_box = 8 r_x r_y r_z) and, once the box is full, can shrink only elastically.  The law here
-starts from the paper's law at impingement and ends on the bulk asymptote of the box:
+Late in the loading the particle fills the box of its six walls (half-widths r_i, volume
+V_box = 8 r_x r_y r_z, J_box = V_box / V0) and, once the box is full, can shrink only
+elastically.  The law here leaves the paper's law at an onset at or before impingement and
+ends on the bulk asymptote of the box.
 
 1. Volumetric law: material.py's U(J) = kappa/2 [(J^2 - 1)/2 - ln J] gives the Kirchhoff
    volumetric stress J U'(J) = kappa/2 (J^2 - 1), i.e. the Cauchy mean pressure
@@ -14,49 +15,66 @@ starts from the paper's law at impingement and ends on the bulk asymptote of the
 
    The paper's Eq. (6), kappa (1 - J), is its linearisation: 26 % low at J = 0.66.
 
-2. Bulk asymptote (box filled): V = V_box, J = V_box/V0, the contact of wall i is its whole
-   box face 4 r_j r_k, so F_i = p(J_box) 4 r_j r_k           (:func:`bulk_asymptote_forces`).
+2. Bulk asymptote (box filled): V = V_box, J = J_box, the contact of wall i is its whole box
+   face 4 r_j r_k, so F_i = p(J_box) 4 r_j r_k                (:func:`bulk_asymptote_forces`).
 
-3. Blend, from the impingement state (J_imp, P_imp, force split, void v_imp =
-   (V_box - V)/V0 at impingement) to the filled box.  The void left in the box edges closes
-   as the pressure rises above its impingement value, a fraction per pressure rise beta H:
+3. Box confinement: one curve for every loading.  On the FEM runs (stage4_h08, four
+   loadings) the void v = J_box - J left in the box edges is a single function of the mean
+   pressure over H, and the virial pressure is p(J) to 1-2 %.  So, with two dimensionless
+   parameters, the void amplitude A and the void pressure scale b:
 
-       v = v_imp exp(-(p(J) - p(J_imp)) / (beta H)),   J_box = J + v            (a)
+       J_box = J_c + A exp(-p(J_c) / (b H)),    P_c = p(J_c)                     (a)
 
-   (a) has one root J in (0, J_box) (its left side increases with J).  Then, with the fill
-   fraction phi = 1 - v / v_imp (0 at impingement, -> 1 as the box fills),
+   (a) has one root J_c in (0, J_box) (its right side increases with J_c); it is solved by
+   safeguarded Newton (:func:`confined_volume_ratio`).
 
-       P = p(J) + (1 - phi) (P_imp - p(J_imp))                                  (b)
-       F_i r_i = w_i 3 P V / 2,   w = (1 - phi) w_imp + phi / 3,   V = J V0      (c)
+4. Onset (history, recorded once; loading only; :func:`find_onset`).  Along the loading path
+   (linear between its steps), searched from half the model's impingement strain s_imp: the
+   first point where the confinement pressure P_c of (a) exceeds the paper law's virial
+   pressure P = sum_6 F_i r_i / (3 V), the difference interpolated linearly between the
+   path's points (the point at s_imp / 2, the steps between, the impingement point); at the
+   latest the model's impingement.  At the onset half-widths r_on the paper's law gives
+   J_on, P_on and the split w_on,i = F_i r_i / sum_j F_j r_j (:func:`impingement_state`),
+   and (a) gives J_c,on and the void v_on = J_box(r_on) - J_c,on.
+
+5. Past the onset, with the fill fraction phi = 1 - v / v_on (0 at the onset, -> 1 as the
+   box fills; v = J_box - J_c of (a)):
+
+       P = P_c + (1 - phi) (P_on - p(J_c,on))                                     (b)
+       F_i r_i = w_i 3 P J_c V0 / 2,   w = (1 - phi) w_on + phi (1/3 + s / (3 P))  (c)
 
    (c) is the virial of the six wall forces, sum F r = 3 P V (exact for frictionless flat
-   walls; the identity behind the paper's Eq. 5), split between the axes: w_imp = F_i r_i /
-   sum_j F_j r_j of the paper's law at impingement, 1/3 in the filled box (p 4 r_j r_k r_i =
-   p V_box / 2 for every axis).  The offset in (b) is O((H/kappa)^2) kappa and only makes
-   the start exact.
+   walls; the identity behind the paper's Eq. 5), split between the axes: w_on from the
+   paper's law at the onset, 1/3 plus the deviator's share in the filled box (p 4 r_j r_k
+   r_i = p V_box / 2 for every axis).  P is continuous at the onset (the offset in (b) is
+   zero at a crossing and decays with 1 - phi when the onset is the impingement, as on
+   1:1:0.25); the forces there differ from the paper's by the factor J_c,on / J_on (the
+   volume of (a), not the truncated sphere's, in (c); on stage4_h08 below 0.05 %).  Deep
+   in stage 4, phi -> 1 and (c) ends on the bulk asymptote (plus the deviator).
 
-   Why this blend: it starts exactly on the paper's law (J, P, forces continuous at
-   impingement) and ends exactly on the bulk asymptote; its volume J can be checked against
-   the FEM's volume_ratio; and the pressure needed to fill the last free edges of the box
-   is what the FEM shows: the ci runs' virial pressure 3 P V = sum F r, one step past
-   impingement, lies 30-140 MPa above the paper's law while V is still 1-5 % below V_box.
-   beta is dimensionless; it is a fit parameter (:func:`fit_extended`).
+6. The deviator s (:func:`box_deviator`).  A filled box squeezed at unequal strain rates
+   flows plastically: its faces carry t_i = P + s_i with s on the yield surface, |s| =
+   sqrt(2/3) sy (Kirchhoff: sy / J in Cauchy terms), along dev(de) (associated flow), which
+   gives the filled split 1/3 + s_i / (3 P) of (c) (the virial sum is unchanged: s is
+   traceless).  The FEM reaches the full deviator about two steps of 0.02 after the box
+   fills, so s builds up from 0 at the onset with the box's fill-weighted strain at a
+   stiffness gamma G: gamma is the law's third parameter, fitted with A and b.
 
-4. The deviator (optional: :func:`box_deviator`).  A filled box that is squeezed at
-   unequal strain rates flows plastically: its faces carry t_i = P + s_i with the deviator
-   s on the yield surface, |s| = sqrt(2/3) sy, along dev(de) (associated flow), so that
-   the filled split is w_i = 1/3 + s_i / (3 P)                                  (d)
-   (the virial sum is unchanged: s is traceless).  On the stage-4 runs (benchmarks/stage4,
-   1:1:0.5 and 1:1:0.25 at strain 0.28-0.30) it takes the slow wall from +5-6 % to
-   within 1 %, where a split of 1/3 cannot.  The FEM reaches the full deviator only about
-   two steps of 0.02 after the box fills, so s builds up from the fill with the box's
-   strain at a stiffness gamma G (elastic build-up would be gamma = 1, which overshoots the
-   first filled steps): gamma is the law's second parameter, fitted with beta.
+Measured (benchmarks/results/stage4.md, 2026-12-14; runs stage4_h08: 0.08 mm, steps 0.01,
+sy 100, nu 0.3; H = 184.77 MPa fitted before impingement): A = 0.6593, b = 0.3323,
+gamma = 0.2458; largest relative force error past the model's impingement 5.36 / 4.75 /
+2.20 / 2.30 % (1:0.5:0.5 / 1:1:0.25 / 1:1:0.5 / 1:1:1), RMS 1.87 % over 84 points; each
+loading predicted from a fit on the other three: 6.52 / 7.24 / 2.89 / 2.81 %.  The former law
+(a void closing from the impingement state, one scale beta H) gave 10.71 / 7.05 / 3.04 /
+13.93 %, RMS 3.95 %.  **The 5 % target is still missed**: by 0.36 points on 1:0.5:0.5 with
+all four loadings fitted, and on 1:0.5:0.5 and 1:1:0.25 (by 1.5 and 2.2 points) when the
+loading is left out of the fit.
 
-History and range: the law past impingement depends on the state at impingement (r_imp),
+History and range: the law past the onset depends on the state at the onset (r_on),
 recorded once along a loading path and never re-entered (loading only; unloading is outside
-its range).  It needs all three wall pairs (a closed box); with a missing pair it returns
-nan past impingement.
+its range).  It needs all three wall pairs (a closed box) and the model's impingement on the
+path (which sets the search window): without a closed box it returns nan past impingement;
+on a path that ends before the model's impingement it is the paper's law throughout.
 """
 
 from __future__ import annotations
@@ -81,13 +99,16 @@ __all__ = [
     "ExtendedFit",
     "ExtendedSolution",
     "ImpingementState",
+    "box_deviator",
     "box_forces",
     "box_volume_ratio",
     "bulk_asymptote_forces",
+    "confined_volume_ratio",
     "extended_forces",
     "extended_law_text",
     "extended_response",
     "extended_state",
+    "find_onset",
     "fit_extended",
     "impingement_state",
     "linear_volumetric_pressure",
@@ -95,8 +116,10 @@ __all__ = [
 ]
 
 _AXES = np.eye(3)
-#: Start of the beta fit; the ci preset's 16 runs give 0.37-0.45 per material.
-BETA0 = 0.4
+#: Starts of the fit (A, b, gamma): the values measured on stage4_h08 are 0.66, 0.33, 0.25.
+VOID_AMPLITUDE0, VOID_PRESSURE_SCALE0, GAMMA0 = 0.6, 0.3, 0.25
+#: Search window of the onset (4): from this fraction of the model's impingement strain.
+ONSET_WINDOW = 0.5
 
 
 # ------------------------------------------------------------------------- volumetric laws
@@ -144,59 +167,116 @@ def bulk_asymptote_forces(
     return pressure(box_volume_ratio(r, R0), kappa)[..., None] * _faces(r)
 
 
-# -------------------------------------------------------------------- impingement state
+# --------------------------------------------------------------------- box confinement (a)
+def confined_volume_ratio(
+    J_box: ArrayLike, kappa: float, H: float, void_amplitude: float, void_pressure_scale: float
+) -> np.ndarray:
+    """Root J_c in (0, J_box) of (a): J_c + A exp(-p(J_c) / (b H)) = J_box (nan if J_box <= 0).
+
+    A = ``void_amplitude``, b = ``void_pressure_scale``; the left side increases with J_c, so
+    the module's safeguarded Newton (bisection where a step leaves the bracket) converges.
+    """
+    Jb = np.asarray(J_box, float)
+    scale = void_pressure_scale * H
+
+    def g(J):
+        v = void_amplitude * np.exp(-volumetric_pressure(J, kappa) / scale)
+        return J + v - Jb, 1.0 - v * _pressure_slope(J, kappa) / scale
+
+    todo = np.isfinite(Jb) & (Jb > 0.0)
+    lo = np.full(Jb.shape, 1e-9)
+    hi = np.where(todo, Jb, 1.0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        J, ok = _solve_increasing(g, lo, hi, np.minimum(hi, 1.0), todo, 1e-15)
+    return np.where(todo & ok, J, np.nan)
+
+
+# ----------------------------------------------------------------- the paper law's state
 @dataclass(frozen=True)
 class ImpingementState:
-    """The paper's law at impingement (batch shapes (...) and (..., 3)).
+    """The paper's law at given half-widths, all walls (batch shapes (...) and (..., 3)):
+    the state the law past impingement starts from (at the onset, 4).
 
-    r: half-widths at impingement; J = V/V0 and P (virial mean pressure) of the truncated
-    sphere; weights w_i = F_i r_i / sum F_j r_j; void = J_box - J.
+    r: half-widths; J = V/V0 and P (virial mean pressure sum F r / (3 V)) of the truncated
+    sphere; weights w_i = F_i r_i / sum F_j r_j.
     """
 
     r: np.ndarray
     J: np.ndarray
     P: np.ndarray
     weights: np.ndarray
-    void: np.ndarray
 
 
 def impingement_state(
-    r_imp: ArrayLike, R0: float, H: float, kappa: float, consistency: str = "first_order"
+    r: ArrayLike, R0: float, H: float, kappa: float, consistency: str = "first_order"
 ) -> ImpingementState:
-    """State of the paper's law at the impingement half-widths r_imp (..., 3), all walls."""
-    r = np.asarray(r_imp, float)
+    """State of the paper's law at the half-widths r (..., 3) (the onset's), all walls."""
+    r = np.asarray(r, float)
     sol = solve_contacts(r, R0, H, kappa, consistency=consistency, multiplicity=2, normals=_AXES)
     V0 = 4.0 * np.pi * R0**3 / 3.0
     J = truncated_sphere_volume(sol.R, r, sol.active, 2) / V0
     P = mean_pressure(sol.R, r, H, sol.active, 2)
     Fr = np.where(sol.active, sol.forces * r, 0.0)
     w = Fr / np.sum(Fr, axis=-1, keepdims=True)
-    return ImpingementState(r, J, P, w, box_volume_ratio(r, R0) - J)
+    return ImpingementState(r, J, P, w)
+
+
+# ------------------------------------------------------------------------------ onset (4)
+def find_onset(
+    d: ArrayLike,
+    limit: dict,
+    R0: float,
+    H: float,
+    kappa: float,
+    void_amplitude: float,
+    void_pressure_scale: float,
+    consistency: str = "first_order",
+) -> dict | None:
+    """The onset (4) on a path d (steps, 3) of a closed box, from its :func:`model_limit`.
+
+    Searched in the path's order, from its first passage over ONSET_WINDOW x the impingement
+    strain s_imp (linear between steps) through the steps after it up to the impingement
+    point: the first point where the confinement pressure of (a) exceeds the paper law's
+    virial pressure, linear between the search points.  Returns {"d" (3,), "strain",
+    "step" (the first step after the onset), "rule"}: rule "crossing", "window_start" (it
+    already does at the window's start) or "impingement" (it never does before the model's
+    impingement).  None if the path does not reach the model's impingement.
+    """
+    if limit.get("d") is None:
+        return None
+    d = np.atleast_2d(np.asarray(d, float))
+    s_imp = float(limit["strain"])
+    d_imp = np.asarray(limit["d"], float)
+    strain = d.max(axis=-1) / R0
+    s0 = ONSET_WINDOW * s_imp
+    k0 = int(np.argmax(strain > s0))  # the limit is on the path, so a step passes s0
+    beyond = np.flatnonzero(strain > s_imp + 1e-12)
+    k_imp = int(beyond[0]) if beyond.size else len(d)
+    start = d[0]
+    if k0 > 0:
+        t = (s0 - strain[k0 - 1]) / (strain[k0] - strain[k0 - 1])
+        start = d[k0 - 1] + t * (d[k0] - d[k0 - 1])
+    pts = np.vstack([start[None, :], d[k0:k_imp], d_imp[None, :]])
+    steps = np.concatenate([[k0], np.arange(k0, k_imp), [k_imp]])  # first step after each
+    r = R0 - pts
+    paper = impingement_state(r, R0, H, kappa, consistency).P
+    Jc = confined_volume_ratio(
+        box_volume_ratio(r, R0), kappa, H, void_amplitude, void_pressure_scale
+    )
+    diff = volumetric_pressure(Jc, kappa) - paper
+    above = np.flatnonzero(diff > 0.0)
+    if not above.size:
+        return {"d": d_imp, "strain": s_imp, "step": k_imp, "rule": "impingement"}
+    k = int(above[0])
+    if k == 0:
+        d_on, rule = pts[0], "window_start"
+    else:
+        t = diff[k - 1] / (diff[k - 1] - diff[k])
+        d_on, rule = pts[k - 1] + t * (pts[k] - pts[k - 1]), "crossing"
+    return {"d": d_on, "strain": float(d_on.max() / R0), "step": int(steps[k]), "rule": rule}
 
 
 # ------------------------------------------------------------------------- the extended law
-def _void_J(J_box, state, kappa, H, beta):
-    """Root J of (a): J + v_imp exp(-(p(J) - p(J_imp)) / (beta H)) = J_box."""
-    J_box = np.asarray(J_box, float)
-    shape = np.broadcast_shapes(J_box.shape, state.J.shape)
-    Jb = np.broadcast_to(J_box, shape)
-    v0 = np.broadcast_to(state.void, shape)
-    p_imp = volumetric_pressure(np.broadcast_to(state.J, shape), kappa)
-    scale = beta * H
-
-    def g(J):
-        v = v0 * np.exp(-(volumetric_pressure(J, kappa) - p_imp) / scale)
-        return J + v - Jb, 1.0 - v * _pressure_slope(J, kappa) / scale
-
-    todo = np.isfinite(Jb) & (Jb > 0.0) & (v0 > 0.0)
-    lo = np.full(shape, 1e-9)
-    hi = np.where(todo, Jb, 1.0)
-    x0 = np.clip(np.minimum(np.broadcast_to(state.J, shape), Jb), lo, hi)
-    with np.errstate(over="ignore", invalid="ignore"):
-        J, ok = _solve_increasing(g, lo, hi, x0, todo, 1e-15)
-    return np.where(todo & ok, J, np.nan)
-
-
 def box_deviator(
     r: ArrayLike,
     phi: ArrayLike,
@@ -205,9 +285,9 @@ def box_deviator(
     J: ArrayLike,
     yield_measure: str = "kirchhoff",
 ) -> np.ndarray:
-    """Deviatoric traction s_i (steps, 3), MPa, of the box along a path past impingement (d).
+    """Deviatoric traction s_i (steps, 3), MPa, of the box along a path past the onset (6).
 
-    ``r`` (steps, 3): half-widths of consecutive steps, the first at impingement; ``phi``
+    ``r`` (steps, 3): half-widths of consecutive steps, the first at the onset; ``phi``
     and ``J`` (steps,) from (a).  The deviator builds up elastically with the box's
     logarithmic strain increments de_i = ln(r_i,prev / r_i), counted in proportion to the
     fill (the mean phi of the increment: a box with open edges does not confine), and is
@@ -215,7 +295,7 @@ def box_deviator(
     compression positive (the faster axis carries more).  sigma_y bounds the Kirchhoff
     stress J sigma (material.py's default: sigma_y / J in Cauchy terms) or the Cauchy one.
     Zero for equal strain rates (1:1:1).  Path-dependent: loading only, like the rest of
-    the law past impingement.
+    the law past the onset.
     """
     r = np.asarray(r, float)
     phi = np.asarray(phi, float)
@@ -231,39 +311,25 @@ def box_deviator(
     return trial * scale[:, None]
 
 
-def extended_forces(
+def extended_state(
     r: ArrayLike,
     state: ImpingementState,
     R0: float,
     kappa: float,
     H: float,
-    beta: float,
-    deviator: ArrayLike | None = None,
+    void_amplitude: float,
+    void_pressure_scale: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Forces (..., 3) of the law past impingement at half-widths r, with J and phi (...).
-
-    ``state`` from :func:`impingement_state` (broadcast against r); Eqs. (a)-(d) of the
-    module docstring.  ``deviator``: the deviatoric traction s_i (..., 3) of (d), MPa
-    (:func:`box_deviator`); without it the filled box carries the mean pressure alone on
-    every face.
-    """
+    """J_c, the fill fraction phi and the mean pressure P (MPa) past the onset, Eqs. (a),
+    (b); ``state`` is the paper's law at the onset (:func:`impingement_state`, broadcast
+    against r).  They do not depend on the deviator, which only redistributes P."""
     r = np.asarray(r, float)
-    J, phi, P = extended_state(r, state, R0, kappa, H, beta)
-    return box_forces(r, state, R0, J, phi, P, deviator), J, phi
-
-
-def extended_state(
-    r: ArrayLike, state: ImpingementState, R0: float, kappa: float, H: float, beta: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """J, the fill fraction phi and the mean pressure P (MPa) past impingement, Eqs. (a)-(c):
-    they do not depend on the deviator (d), which only redistributes P over the faces."""
-    r = np.asarray(r, float)
-    J = _void_J(box_volume_ratio(r, R0), state, kappa, H, beta)
-    v = box_volume_ratio(r, R0) - J
-    phi = 1.0 - v / state.void
-    P = volumetric_pressure(J, kappa) + (1.0 - phi) * (
-        state.P - volumetric_pressure(state.J, kappa)
-    )
+    Jb = box_volume_ratio(r, R0)
+    J = confined_volume_ratio(Jb, kappa, H, void_amplitude, void_pressure_scale)
+    Jb_on = box_volume_ratio(state.r, R0)
+    J_on = confined_volume_ratio(Jb_on, kappa, H, void_amplitude, void_pressure_scale)
+    phi = 1.0 - (Jb - J) / (Jb_on - J_on)
+    P = volumetric_pressure(J, kappa) + (1.0 - phi) * (state.P - volumetric_pressure(J_on, kappa))
     return J, phi, P
 
 
@@ -276,27 +342,56 @@ def box_forces(
     P: ArrayLike,
     deviator: ArrayLike | None = None,
 ) -> np.ndarray:
-    """Eq. (d): the faces' shares of 1.5 P J V0 / r, blended from the impingement weights
-    to the filled box's (1/3 each, plus s_i / 3P with the deviator)."""
+    """Eq. (c): the faces' shares of 1.5 P J V0 / r, blended from the onset's weights to
+    the filled box's (1/3 each, plus s_i / 3P with the deviator)."""
     V0 = 4.0 * np.pi * R0**3 / 3.0
+    P = np.asarray(P, float)
     filled = np.full(np.shape(r), 1.0 / 3.0)
     if deviator is not None:
         filled = filled + np.asarray(deviator, float) / (3.0 * P[..., None])
+    phi = np.asarray(phi, float)
     w = (1.0 - phi)[..., None] * state.weights + phi[..., None] * filled
-    return w * (1.5 * P * J * V0)[..., None] / r
+    return w * (1.5 * P * np.asarray(J, float) * V0)[..., None] / r
+
+
+def extended_forces(
+    r: ArrayLike,
+    state: ImpingementState,
+    R0: float,
+    kappa: float,
+    H: float,
+    void_amplitude: float,
+    void_pressure_scale: float,
+    deviator: ArrayLike | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Forces (..., 3) past the onset at half-widths r, with J_c and phi (...).
+
+    ``state``: the paper's law at the onset (:func:`impingement_state`, broadcast against
+    r); Eqs. (a)-(c) of the module docstring.  ``deviator``: the deviatoric traction s_i
+    (..., 3), MPa (:func:`box_deviator`); without it the filled box carries the mean
+    pressure alone on every face.
+    """
+    r = np.asarray(r, float)
+    J, phi, P = extended_state(r, state, R0, kappa, H, void_amplitude, void_pressure_scale)
+    return box_forces(r, state, R0, J, phi, P, deviator), J, phi
 
 
 @dataclass(frozen=True)
 class ExtendedSolution:
-    """The extended law along a path (steps, 3): forces, J = V/V0, fill fraction phi (0
-    before impingement), ``past`` (steps beyond the model's impingement) and ``limit`` (the
-    :func:`model_limit` dict of the path).  Forces are nan where the law has no value."""
+    """The extended law along a path (steps, 3): forces, J = V/V0 (the truncated sphere's
+    before the onset, J_c of (a) after), fill fraction phi (0 before the onset), ``after``
+    (steps beyond the onset), ``past`` (steps beyond the model's impingement: the target's
+    range), ``limit`` (the :func:`model_limit` dict of the path) and ``onset`` (the
+    :func:`find_onset` dict, None without a closed box or impingement on the path).  Forces
+    are nan where the law has no value."""
 
     forces: np.ndarray
     J: np.ndarray
     phi: np.ndarray
+    after: np.ndarray
     past: np.ndarray
     limit: dict
+    onset: dict | None
 
 
 def extended_response(
@@ -305,18 +400,20 @@ def extended_response(
     R0: float,
     H: float,
     kappa: float,
-    beta: float,
+    void_amplitude: float,
+    void_pressure_scale: float,
     consistency: str = "first_order",
     yield_stress: float | None = None,
     shear_modulus: float | None = None,
     yield_measure: str = "kirchhoff",
 ) -> ExtendedSolution:
-    """The paper's law up to impingement, the extended law past it, along a path d (steps, 3).
+    """The paper's law up to the onset, the extended law past it, along a path d (steps, 3).
 
-    The impingement point is found on the path by :func:`model_limit` (linear between steps,
-    never re-entered); every step after it takes the extended law from that state.  With
-    ``yield_stress`` and ``shear_modulus`` the box also carries the deviator (d) built up
-    along the path (:func:`box_deviator`).
+    The model's impingement is found on the path by :func:`model_limit` (linear between
+    steps), the onset by :func:`find_onset` (never re-entered); every step after the onset
+    takes the extended law from the paper law's state there.  With ``yield_stress`` and
+    ``shear_modulus`` the box also carries the deviator (6) built up along the path
+    (:func:`box_deviator`).
     """
     d = np.atleast_2d(np.asarray(d, float))
     walls = np.asarray(walls, bool)
@@ -329,37 +426,49 @@ def extended_response(
     phi = np.zeros(len(d))
     lim = model_limit(d, walls, R0, H, kappa, consistency, extrapolate=False)
     past = ~before
-    if past.any() and lim["d"] is not None and walls.all():
-        state = impingement_state(R0 - np.asarray(lim["d"], float), R0, H, kappa, consistency)
-        Je, ph, P = extended_state(r[past], state, R0, kappa, H, beta)
+    onset = None
+    if walls.all():
+        onset = find_onset(d, lim, R0, H, kappa, void_amplitude, void_pressure_scale, consistency)
+    after = np.zeros(len(d), bool)
+    if onset is not None:
+        after = np.arange(len(d)) >= onset["step"]  # never re-entered
+        state = impingement_state(R0 - onset["d"], R0, H, kappa, consistency)
+        ra = r[after]
+        Je, ph, P = extended_state(ra, state, R0, kappa, H, void_amplitude, void_pressure_scale)
         s = None
         if yield_stress is not None and shear_modulus is not None:
-            # (d) along the path from impingement (phi = 0 there, J its J)
-            rr = np.vstack([state.r[None, :], r[past]])
+            # (6) along the path from the onset (phi = 0 there)
+            J_on = confined_volume_ratio(
+                box_volume_ratio(state.r, R0), kappa, H, void_amplitude, void_pressure_scale
+            )
             s = box_deviator(
-                rr,
+                np.vstack([state.r[None, :], ra]),
                 np.concatenate([[0.0], ph]),
                 shear_modulus,
                 yield_stress,
-                np.concatenate([[state.J], Je]),
+                np.concatenate([[J_on], Je]),
                 yield_measure,
             )[1:]
-        F[past] = box_forces(r[past], state, R0, Je, ph, P, s)
-        J[past], phi[past] = Je, ph
-    return ExtendedSolution(F, J, phi, past, lim)
+        F[after] = box_forces(ra, state, R0, Je, ph, P, s)
+        J[after], phi[after] = Je, ph
+    return ExtendedSolution(F, J, phi, after, past, lim, onset)
 
 
 # ------------------------------------------------------------------------------------ fit
 @dataclass(frozen=True)
 class ExtendedFit:
-    """beta (and H when fitted) of the extended law; relative residuals (F_model - F_FEM) /
-    F_FEM over the fitted points.  ``max_rel_error_past`` is the target quantity (<= 5 %)."""
+    """A, b, gamma (and H when fitted) of the extended law with standard errors (``stderr``
+    by name; gamma None: no deviator fitted); relative residuals (F_model - F_FEM) / F_FEM
+    over the fitted points.  ``max_rel_error_past`` is the target quantity (<= 5 %); per
+    run also the onset strain and its rule (:func:`find_onset`) and the model's impingement
+    strain."""
 
-    beta: float
+    void_amplitude: float
+    void_pressure_scale: float
+    gamma: float | None
     H: float
     fit_H: bool
     stderr: dict[str, float]
-    #: the deviator's build-up stiffness as a fraction of G (None: no deviator fitted)
     n_points: int
     rel_rms: float
     n_points_past: int
@@ -367,7 +476,9 @@ class ExtendedFit:
     max_rel_error_past: float
     run_names: tuple[str, ...] = ()
     max_rel_error_past_per_run: tuple[float, ...] = field(default=())
-    gamma: float | None = None
+    onset_strain_per_run: tuple[float | None, ...] = field(default=())
+    onset_rule_per_run: tuple[str | None, ...] = field(default=())
+    impingement_strain_per_run: tuple[float | None, ...] = field(default=())
 
 
 def _points(run, sol, fit_H, force_floor):
@@ -383,44 +494,47 @@ def fit_extended(
     kappa: float,
     H: float | None = None,
     *,
-    beta0: float = BETA0,
+    start: tuple[float, float, float] = (VOID_AMPLITUDE0, VOID_PRESSURE_SCALE0, GAMMA0),
     consistency: str = "first_order",
     force_floor: float = 1.0,
     yield_stress: float | None = None,
     shear_modulus: float | None = None,
     yield_measure: str = "kirchhoff",
 ) -> ExtendedFit:
-    """Fit beta (H given: points past impingement) or (H, beta) (H None: every point),
+    """Fit A and b (H given: points past impingement) or (H, A, b) (H None: every point),
     and with ``yield_stress`` and ``shear_modulus`` (the material's G) also gamma, the
-    deviator's build-up stiffness gamma G (:func:`box_deviator`, in (1e-3, 1]).
+    deviator's build-up stiffness gamma G (:func:`box_deviator`).
 
-    Residuals are relative, (F_model - F_FEM) / F_FEM, over walls carrying more than
-    ``force_floor`` N in the FEM: past impingement the forces grow by an order of magnitude,
-    and the target is a relative error.  Raises ValueError without usable points.
+    ``start``: (A, b, gamma) to start from.  Bounds: A in (1e-3, 10), b in (1e-2, 3), gamma
+    in (1e-3, 1), fitted in log space.  Residuals are relative, (F_model - F_FEM) / F_FEM,
+    over walls carrying more than ``force_floor`` N in the FEM: past impingement the forces
+    grow by an order of magnitude, and the target is a relative error.  Raises ValueError
+    without usable points.
     """
     runs = list(runs)
     fit_H = H is None
     H_start = float(np.median([_crude_H(r, R0) for r in runs])) if fit_H else float(H)
-
     with_dev = yield_stress is not None and shear_modulus is not None
     nH = 1 if fit_H else 0
 
     def unpack(p):
         Hh = float(p[0]) if fit_H else H_start
-        gamma = float(np.exp(p[nH + 1])) if with_dev else None
-        return Hh, float(np.exp(p[nH])), gamma
+        A, b = np.exp(p[nH : nH + 2])
+        gamma = float(np.exp(p[nH + 2])) if with_dev else None
+        return Hh, float(A), float(b), gamma
 
     def solutions(p):
-        Hh, b, gamma = unpack(p)
+        Hh, A, b, gamma = unpack(p)
         G = None if gamma is None else gamma * shear_modulus
         return [
             extended_response(
-                r.d, r.walls, R0, Hh, kappa, b, consistency, yield_stress, G, yield_measure
+                r.d, r.walls, R0, Hh, kappa, A, b, consistency, yield_stress, G, yield_measure
             )
             for r in runs
         ]
 
-    x0 = ([H_start] if fit_H else []) + [np.log(beta0)] + ([np.log(0.3)] if with_dev else [])
+    logs = np.log(start if with_dev else start[:2])
+    x0 = np.concatenate([[H_start] if fit_H else [], logs])
     masks = [_points(r, s, fit_H, force_floor) for r, s in zip(runs, solutions(x0), strict=True)]
     if sum(int(m.sum()) for m in masks) <= len(x0):
         raise ValueError("too few points past impingement to fit the extended law")
@@ -432,17 +546,23 @@ def fit_extended(
         res = np.concatenate(out)
         return np.where(np.isfinite(res), res, 10.0)
 
-    lb = ([0.0] if fit_H else []) + [np.log(1e-3)] + ([np.log(1e-3)] if with_dev else [])
-    ub = ([np.inf] if fit_H else []) + [np.log(1e3)] + ([0.0] if with_dev else [])
+    lb = np.log([1e-3, 1e-2, 1e-3][: len(logs)])
+    ub = np.log([10.0, 3.0, 1.0][: len(logs)])
+    lb = np.concatenate([[0.0] if fit_H else [], lb])
+    ub = np.concatenate([[np.inf] if fit_H else [], ub])
     sol = optimize.least_squares(fun, x0, bounds=(lb, ub), xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    Hf, beta, gamma = unpack(sol.x)
+    Hf, A, b, gamma = unpack(sol.x)
     dof = max(sol.fun.size - len(x0), 1)
     cov = float(np.sum(sol.fun**2)) / dof * np.linalg.pinv(sol.jac.T @ sol.jac)
     se = np.sqrt(np.diag(cov))
-    stderr = {"beta": float(beta * se[nH])}  # d beta = beta d(ln beta)
-    stderr["H"] = float(se[0]) if fit_H else float("nan")
+    # d x = x d(ln x) for the parameters fitted in log space
+    stderr = {
+        "H": float(se[0]) if fit_H else float("nan"),
+        "void_amplitude": float(A * se[nH]),
+        "void_pressure_scale": float(b * se[nH + 1]),
+    }
     if with_dev:
-        stderr["gamma"] = float(gamma * se[nH + 1])
+        stderr["gamma"] = float(gamma * se[nH + 2])
     sols = solutions(sol.x)
     past_rel, per_run = [], []
     for r, s in zip(runs, sols, strict=True):
@@ -452,7 +572,9 @@ def fit_extended(
         per_run.append(float(np.max(np.abs(rel))) if rel.size else float("nan"))
     past_all = np.concatenate(past_rel)
     return ExtendedFit(
-        beta=beta,
+        void_amplitude=A,
+        void_pressure_scale=b,
+        gamma=gamma,
         H=Hf,
         fit_H=fit_H,
         stderr=stderr,
@@ -463,7 +585,9 @@ def fit_extended(
         max_rel_error_past=float(np.max(np.abs(past_all))) if past_all.size else float("nan"),
         run_names=tuple(r.name for r in runs),
         max_rel_error_past_per_run=tuple(per_run),
-        gamma=gamma,
+        onset_strain_per_run=tuple(None if s.onset is None else s.onset["strain"] for s in sols),
+        onset_rule_per_run=tuple(None if s.onset is None else s.onset["rule"] for s in sols),
+        impingement_strain_per_run=tuple(s.limit["strain"] for s in sols),
     )
 
 
@@ -482,21 +606,31 @@ def _crude_H(run, R0):
 
 
 def extended_law_text() -> str:
-    """How a DEM code evaluates the law past impingement (this module's Eqs. a-d)."""
+    """How a DEM code evaluates the law past impingement (this module's Eqs. a-c, 4, 6)."""
     return (
         "Past impingement (beyond the paper; sphere_triax.analysis.past_impingement). Needs "
         "the three wall pairs (box half-widths r_i, V_box = 8 r_x r_y r_z, V0 = 4 pi R0^3/3, "
-        "J_box = V_box/V0) and a history variable: the half-widths r_imp at the first "
-        "impingement (recorded once; loading only). At r_imp evaluate the truncated-sphere "
-        "law: J_imp = V/V0 (Eqs. 2-3), P_imp = sum over the six walls F_i r_i / (3 V), "
-        "w_i = F_i r_i / sum_j F_j r_j, v_imp = J_box(r_imp) - J_imp. Volumetric law "
-        "p(J) = kappa/2 (1/J - J) (neo-Hookean, the FEM material; not the linear Eq. 6). At "
-        "the current r: solve J + v_imp exp(-(p(J) - p(J_imp))/(beta H)) = J_box for J in "
-        "(0, J_box) (left side increasing in J: bisection or safeguarded Newton); "
-        "v = J_box - J, phi = 1 - v/v_imp; P = p(J) + (1 - phi)(P_imp - p(J_imp)); "
-        "F_i = ((1 - phi) w_i + phi (1/3 + s_i/(3 P))) 3 P J V0 / (2 r_i) on each wall of "
-        "axis i. Deviator s (second history variable, the strain e_i, 0 at impingement): per "
-        "increment e_i += ln(r_i,prev/r_i) (phi_prev + phi)/2; s_trial = 2 gamma G (e - "
-        "mean(e)); s = s_trial min(1, sqrt(2/3) yield_stress / (J |s_trial|)); without gamma "
-        "s = 0. Limit (box filled, phi -> 1): F_i = (p(J_box) + s_i) 4 r_j r_k."
+        "J_box = V_box/V0) and parameters A (void_amplitude), b (void_pressure_scale), gamma; "
+        "volumetric law p(J) = kappa/2 (1/J - J) (neo-Hookean, the FEM material; not the "
+        "linear Eq. 6). Box confinement (a), every step past the onset: solve J_c + A "
+        "exp(-p(J_c)/(b H)) = J_box for J_c in (0, J_box) (left side increasing in J_c: "
+        "bisection or safeguarded Newton); P_c = p(J_c). Onset (history variable: the "
+        "half-widths r_on, recorded once, never re-entered; loading only): along the loading, "
+        "from half the model's impingement strain s_imp (strain = max_i (R0 - r_i)/R0; "
+        "s_imp is where the truncated-sphere law of this file stops being valid on the path), "
+        "the first state where P_c exceeds the truncated-sphere law's virial pressure P = "
+        "sum over the six walls F_i r_i / (3 V) (V from Eqs. 2-3), the difference "
+        "interpolated linearly between loading steps; at the latest the impingement itself. "
+        "(On the calibrated runs P_c stays below P from the start of loading to the window, "
+        "so a DEM code that does not know s_imp in advance may test from the start.) Until "
+        "the onset use the truncated-sphere law unchanged. At r_on evaluate it once: J_on = "
+        "V/V0, P_on = sum F_i r_i / (3 V), w_i = F_i r_i / sum_j F_j r_j; and from (a) J_c,on "
+        "at J_box(r_on) and the void v_on = J_box(r_on) - J_c,on. Past the onset, at the "
+        "current r: v = J_box - J_c, phi = 1 - v/v_on; P = P_c + (1 - phi)(P_on - "
+        "p(J_c,on)); F_i = ((1 - phi) w_i + phi (1/3 + s_i/(3 P))) 3 P J_c V0 / (2 r_i) on "
+        "each wall of axis i. Deviator s (second history variable, the strain e_i, 0 at the "
+        "onset): per increment e_i += ln(r_i,prev/r_i) (phi_prev + phi)/2; s_trial = 2 "
+        "gamma G (e - mean(e)), G = E/(2(1 + nu)); s = s_trial min(1, sqrt(2/3) "
+        "yield_stress / (J_c |s_trial|)). Limit (box filled, phi -> 1): F_i = (p(J_box) + "
+        "s_i) 4 r_j r_k."
     )

@@ -496,10 +496,12 @@ def extension_markdown(result: Table1Result) -> list[str]:
         "## Past impingement: the extended law",
         "",
         "Constant H = the paper's law at the fitted H, continued past impingement where its "
-        "cubic has a root; extended = the same up to the model's impingement, then the blend "
-        "into the bulk asymptote of the box (sphere_triax.analysis.past_impingement: void "
-        "closing with the pressure, scale beta H; neo-Hookean p(J) = kappa/2 (1/J - J); the "
-        "flowing box's deviator, capped at the yield surface, built up at gamma G). "
+        "cubic has a root; extended = the same up to the onset, then the blend into the bulk "
+        "asymptote of the box (sphere_triax.analysis.past_impingement: one box-confinement "
+        "curve J_box = J + A exp(-p(J)/(b H)) for every loading, neo-Hookean p(J) = kappa/2 "
+        "(1/J - J); onset where its pressure first exceeds the paper law's virial pressure, "
+        "searched from half the model's impingement strain, at the latest the impingement; "
+        "the flowing box's deviator, capped at the yield surface, built up at gamma G). "
         f"Target: |F_model - F_FEM| / F_FEM <= {100 * TARGET_REL_ERROR:g} % at every strain past "
         "impingement (walls above 1 N).",
         "",
@@ -510,13 +512,14 @@ def extension_markdown(result: Table1Result) -> list[str]:
             continue
         lines.append(f"### sy = {t.key[0]:g} MPa, nu = {t.key[1]:g}")
         lines.append("")
-        if x.get("beta") is None:
-            lines += [f"- beta not fitted: {x.get('fit_error')}", ""]
+        if x.get("void_amplitude") is None:
+            lines += [f"- A, b not fitted: {x.get('fit_error')}", ""]
             continue
         lines.append(
-            f"- beta = {x['beta']:.3f} +- {x['beta_stderr']:.3f}"
+            f"- A = {x['void_amplitude']:.4f} +- {x['void_amplitude_stderr']:.4f}, "
+            f"b = {x['void_pressure_scale']:.4f} +- {x['void_pressure_scale_stderr']:.4f}"
             + (
-                f", gamma = {x['gamma']:.3f} +- {x['gamma_stderr']:.3f}"
+                f", gamma = {x['gamma']:.4f} +- {x['gamma_stderr']:.4f}"
                 if x.get("gamma") is not None
                 else ""
             )
@@ -528,19 +531,21 @@ def extension_markdown(result: Table1Result) -> list[str]:
         )
         lines += [
             "",
-            "| loading | impingement strain (model) | last FEM strain | steps past | constant H: "
-            "RMS (N) | max rel | extended: RMS (N) | max rel | J ext / J FEM (last step) |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| loading | onset strain (rule) | impingement strain (model) | last FEM strain "
+            "| steps past | constant H: RMS (N) | max rel | extended: RMS (N) | max rel "
+            "| J ext / J FEM (last step) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in x["runs"]:
             if "past" not in r:
-                lines.append(f"| {r['name']} | {r.get('note', '')} | | | | | | | |")
+                lines.append(f"| {r['name']} | {r.get('note', '')} | | | | | | | | |")
                 continue
             vol = r.get("volume_past")
             jj = f"{vol[-1]['J_model']:.4f} / {vol[-1]['J_fem']:.4f}" if vol else "n/a"
             c, e = r["past"]["constant_H"], r["past"]["extended"]
             lines.append(
-                f"| {r['name']} | {fmt(r['impingement_strain'], '.4f')} "
+                f"| {r['name']} | {fmt(r['onset_strain'], '.4f')} ({r['onset_rule']}) "
+                f"| {fmt(r['impingement_strain'], '.4f')} "
                 f"| {fmt(r['last_strain'], '.3f')} | {r['n_past_steps']} "
                 f"| {_stat_cells(c)} | {_stat_cells(e)} | {jj} |"
             )
