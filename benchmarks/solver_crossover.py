@@ -24,7 +24,8 @@ the cheaper per run.
     .venv/bin/python benchmarks/solver_crossover.py --summarise a.json b.json c1.json c2.json
 
 ``--summarise`` writes the table, the crossovers and the parallel efficiency (speed-up on
-two processes over the ceiling 2 t_alone / t_side_by_side) as Markdown. Units: mm, s.
+two processes over the ceiling 2 t_alone / t_side_by_side, the mean of the two copies) as
+Markdown. Units: mm, s.
 """
 
 from __future__ import annotations
@@ -209,8 +210,8 @@ def summarise(paths: list[Path]) -> str:
         lines += [
             "",
             "Two processes against the ceiling (speed-up = t_1 / t_2 per iteration; ceiling = "
-            "2 t_1 / (t_copyA + t_copyB), two serial copies side by side; efficiency = "
-            "speed-up / ceiling):",
+            "2 t_1 / mean(t_copyA, t_copyB): the throughput of two serial copies side by side "
+            "over one alone; efficiency = speed-up / ceiling):",
             "",
             "| mesh mm | law | solver | t_1 s / it | t_2 s / it | speed-up | ceiling "
             "| efficiency |",
@@ -224,7 +225,7 @@ def summarise(paths: list[Path]) -> str:
                 continue
             for s in ("mumps", "gamg"):
                 t1, t2 = per_it(r1, s), per_it(r2, s)
-                ceiling = 2 * t1 / sum(per_it(c, s) for c in cs[:2])
+                ceiling = 2 * t1 / (0.5 * sum(per_it(c, s) for c in cs[:2]))  # 2 t1 / mean
                 lines.append(
                     f"| {r2['size']:g} | {'plastic' if r2['plastic'] else 'elastic'} | {s} "
                     f"| {t1:.3f} | {t2:.3f} | {t1 / t2:.2f} | {ceiling:.2f} "
@@ -259,12 +260,15 @@ def cluster_estimate(rows: list[dict], dofs: float = 1e7, ranks: int = 64) -> st
     per_ksp_it = top["gamg"]["solve"] / (top["dofs"] * top["gamg"]["ksp_its"])  # s / dof / it
     assembly = top["assembly"] / top["dofs"]  # s / dof
     ideal = per_rank * (assembly + per_ksp_it * its)  # s per Newton iteration, no parallel loss
+    # per GMRES iteration (GAMG's aggregation, and so its iteration count, differs between
+    # one and two processes), capped at 1: cache effects make two processes look superlinear
     eff = [
-        (r1["assembly"] + r1["gamg"]["solve"]) / (2 * (two[r1["size"]]["assembly"] +
-                                                      two[r1["size"]]["gamg"]["solve"]))
-        for r1 in serial if r1["size"] in two
-    ]  # fmt: skip
-    e_hi = max(eff) if eff else 0.9
+        (r1["gamg"]["solve"] / r1["gamg"]["ksp_its"])
+        / (2 * two[r1["size"]]["gamg"]["solve"] / two[r1["size"]]["gamg"]["ksp_its"])
+        for r1 in serial
+        if r1["size"] in two
+    ]
+    e_hi = min(1.0, eff[-1]) if eff else 0.8  # at the largest size run on both
     e_lo = 0.5 * e_hi
     lines = [
         f"Cluster estimate ({dofs:.0e} dofs, {ranks} ranks, GMRES + GAMG, plastic 1:1:1 to "
@@ -278,9 +282,11 @@ def cluster_estimate(rows: list[dict], dofs: float = 1e7, ranks: int = 64) -> st
         f"- per dof, measured at {top['dofs']} dofs on one process: assembly "
         f"{1e6 * assembly:.2f} us, one GAMG-preconditioned GMRES iteration {1e6 * per_ksp_it:.3f} "
         f"us; without parallel loss a Newton iteration takes {ideal:.1f} s;",
-        f"- parallel efficiency: {100 * e_hi:.0f} % (the best two-process efficiency measured "
-        f"here, speed-up / 2) as the optimistic bound, half of it ({100 * e_lo:.0f} %: "
-        "communication and AMG coarse levels across nodes) as the pessimistic one;",
+        f"- parallel efficiency: {100 * e_hi:.0f} % (two processes here, per GMRES iteration at "
+        f"the largest size run on both: speed-up / 2, capped at 100 %) as the optimistic "
+        f"bound, half of it ({100 * e_lo:.0f} %: communication and AMG coarse levels across "
+        "nodes) as the pessimistic one; the Newton count is the 0.1 mm front run's, and a "
+        "finer mesh may need a few more per step;",
     ]
     for e, word in ((e_hi, "optimistic"), (e_lo, "pessimistic")):
         wall = PAPER_GRADE_NEWTON_ITERATIONS * ideal / e

@@ -54,14 +54,17 @@ LINEAR_SOLVERS = {
 
 
 #: Global dof counts above which GMRES + GAMG costs less per Newton iteration than MUMPS, by
-#: law and process count, from the measured crossover (benchmarks/solver_crossover.py,
-#: benchmarks/results/solver_crossover.md). Beyond two processes the two-process value
-#: holds (not measured: MUMPS scales worse with more processes, so it is conservative).
+#: law and process count: the measured crossovers (benchmarks/solver_crossover.py, 1:1:1 P2,
+#: benchmarks/results/solver_crossover.md), interpolated between the sizes that bracket
+#: them, except serial plastic: MUMPS was still 10 % cheaper at the largest plastic size
+#: measured (96k dofs), and 120k is where the ratio's measured trend (1.62 at 42k, 1.10 at
+#: 96k) crosses 1. Beyond two processes the two-process values hold (not measured: MUMPS
+#: scales worse than GAMG with more processes, so they lean towards MUMPS).
 GAMG_ABOVE_DOFS = {
-    ("elastic", 1): 45_000,
-    ("elastic", 2): 45_000,
-    ("plastic", 1): 10**9,
-    ("plastic", 2): 10**9,
+    ("elastic", 1): 46_000,
+    ("elastic", 2): 21_000,
+    ("plastic", 1): 120_000,
+    ("plastic", 2): 64_000,
 }
 
 
