@@ -84,16 +84,18 @@ class Preset:
 PRESETS = {
     "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True, uniaxial=True),
     # formerly "medium" (0.08 mm, steps 0.01); steps of 0.005 since the front (2026-12-14):
-    # max error 2.54 / 2.07 % (uniaxial / 1:1:1) in 11 / 16 s there, against 4.44 / 3.65 %
-    # in 12 / 17 s at 0.01 (benchmarks/results/front, points h0.08_pole0.08_de0.005 and
-    # old_preset_reference; the front checks every 0.05, so it measures the sub-step). The
-    # step is also the preset's reported increment: the runs now report every 0.005 and end
-    # one such step past the model's impingement (up to 0.005 of strain earlier than before).
+    # max error 2.54 / 1.98 % (uniaxial / 1:1:1; 1:1:1 against the wall-averaged reference)
+    # in 11 / 16 s there, against 4.44 / 3.55 % in 12 / 17 s at 0.01 (benchmarks/results/
+    # front, points h0.08_pole0.08_de0.005 and old_preset_reference; the front checks every
+    # 0.05, so it measures the sub-step). The step is also the preset's reported increment:
+    # the runs report every 0.005 and end one such step past the model's impingement.
     "reference": Preset(mesh_size=0.08, strain_step=0.005, uniaxial=True),
     # 0.1 mm (pole 0.025 mm), plain steps of 0.0025 since the front (2026-12-14): max error
-    # 1.26 / 1.01 % (uniaxial / 1:1:1) in 29 / 76 s there, against 0.76 / 1.53 % in 153 / 150 s
-    # for the former 0.05 mm, steps 0.01 with Richardson (benchmarks/results/front, points
-    # h0.1_pole0.025_de0.0025 and preset_paper)
+    # 1.26 / 1.71 % (uniaxial / 1:1:1, against the wall-averaged reference; 1.01 % against
+    # the per-wall one it was picked with) in 29 / 76 s there, against 0.76 / 1.37 % in 153 /
+    # 150 s for the former 0.05 mm, steps 0.01 with Richardson (benchmarks/results/front,
+    # points h0.1_pole0.025_de0.0025 and preset_paper). The symmetric 0.08 mm mesh at 0.0025
+    # (0.87 % on 1:1:1, 78 s) is the candidate to replace it.
     "paper": Preset(mesh_size=0.1, pole_size=0.025, strain_step=0.0025, uniaxial=True),
 }
 
