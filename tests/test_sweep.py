@@ -164,7 +164,12 @@ def test_table_holds_the_runs_numbers(sweep_dir):
     assert "runs completed: 4 of 4" in md
     for loading, folder in LOADINGS.items():
         ref, expected = _expected_errors(out, loading)
-        np.testing.assert_allclose(expected["de0.01"], 2 * expected["fine"], rtol=1e-9)
+        if loading == "uniaxial":
+            np.testing.assert_allclose(expected["de0.01"], 2 * expected["fine"], rtol=1e-9)
+        else:  # against the wall-averaged reference the identity holds for the walls' mean
+            F = {p: _at(_curves(out, p, loading), ("F_x", "F_y", "F_z")) for p in POINTS}
+            e = {p: F[p].mean(axis=1) / ref[:, 0] - 1 for p in POINTS}
+            np.testing.assert_allclose(e["de0.01"], 2 * e["fine"], rtol=1e-9)
         rows = _md_rows(md, loading)
         assert set(rows) == {"model H=182.2", *POINTS}
         for p in POINTS:
