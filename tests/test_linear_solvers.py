@@ -4,6 +4,7 @@ near-nullspace) give the same Newton solution."""
 from __future__ import annotations
 
 import numpy as np
+from mpi4py import MPI
 
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -40,7 +41,7 @@ def _tiny_elastic_scene(linear_solver: str):
     )
 
 
-def test_auto_picks_by_size_and_records_the_choice(tmp_path, monkeypatch):
+def test_auto_picks_by_size_and_records_the_choice(shared_tmp, monkeypatch):
     """'auto' (the default) resolves from the dof count, the law and the process count;
     the run records what it used, and GAMG gets its near-nullspace."""
     import json
@@ -48,19 +49,22 @@ def test_auto_picks_by_size_and_records_the_choice(tmp_path, monkeypatch):
     from sphere_triax import solver
 
     assert scene_from_dict({}).solver.linear_solver == "auto"
-    outcome, problem = simulate(_tiny_elastic_scene("auto"), tmp_path / "small")
+    ranks = min(MPI.COMM_WORLD.size, 2)
+    outcome, problem = simulate(_tiny_elastic_scene("auto"), shared_tmp / "small")
+    MPI.COMM_WORLD.barrier()  # run.json is written on rank 0
     assert outcome.completed
-    assert problem.num_dofs() < solver.GAMG_ABOVE_DOFS[("elastic", 1)]
+    assert problem.num_dofs() < solver.GAMG_ABOVE_DOFS[("elastic", ranks)]
     assert problem.linear_solver == "mumps" and problem.options["pc_type"] == "lu"
-    assert json.loads((tmp_path / "small" / "run.json").read_text())["linear_solver"] == "mumps"
+    assert json.loads((shared_tmp / "small" / "run.json").read_text())["linear_solver"] == "mumps"
 
     monkeypatch.setitem(solver.GAMG_ABOVE_DOFS, ("elastic", 1), 10)
     monkeypatch.setitem(solver.GAMG_ABOVE_DOFS, ("elastic", 2), 10)
-    outcome, problem = simulate(_tiny_elastic_scene("auto"), tmp_path / "large")
+    outcome, problem = simulate(_tiny_elastic_scene("auto"), shared_tmp / "large")
+    MPI.COMM_WORLD.barrier()
     assert outcome.completed
     assert problem.linear_solver == "gamg" and problem.options["pc_type"] == "gamg"
     assert problem.A.getNearNullSpace() is not None
-    assert json.loads((tmp_path / "large" / "run.json").read_text())["linear_solver"] == "gamg"
+    assert json.loads((shared_tmp / "large" / "run.json").read_text())["linear_solver"] == "gamg"
     # a named solver is never overridden
     _, problem = simulate(_tiny_elastic_scene("mumps"))
     assert problem.linear_solver == "mumps"
