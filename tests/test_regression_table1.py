@@ -20,17 +20,19 @@ pytestmark = pytest.mark.mpi
 
 # Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
 # in benchmarks/results/table1_presets.md, same machine, same code):
-#   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.1 mm, pole
-#              0.025 mm, plain steps of 0.0025 since 2026-12-14, `make paper`) against the paper;
+#   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.08 mm, pole
+#              0.02 mm, symmetric octant, plain steps of 0.0025 since 2026-12-18, `make
+#              paper`) against the paper;
 #   d_coarse = |H_ci - H_paper_preset| / H_paper_preset: the CI preset's discretisation error;
 #   tolerance = d_paper + d_coarse, rounded up to the next 0.5 %.
-#     (100, 0.3): 1.16 % + 0.44 % = 1.60 % -> 2.0 %
-#     (100, 0.4): 0.65 % + 1.64 % = 2.30 % -> 2.5 %
-#     (200, 0.3): 1.63 % + 0.17 % = 1.79 % -> 2.0 %
-#     (200, 0.4): 0.74 % + 0.64 % = 1.38 % -> 1.5 %
-# The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13). With the former paper
-# preset (0.05 mm, steps 0.01, Richardson) the same rule gave 2.0, 2.5, 2.5, 1.5 %; before
-# Richardson in both presets, 4.0, 4.5, 2.5, 4.5 %.
+#     (100, 0.3): 1.10 % + 0.50 % = 1.60 % -> 2.0 %
+#     (100, 0.4): 0.55 % + 1.75 % = 2.30 % -> 2.5 %
+#     (200, 0.3): 1.51 % + 0.05 % = 1.57 % -> 2.0 %
+#     (200, 0.4): 0.64 % + 0.74 % = 1.38 % -> 1.5 %
+# The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13). With the 0.1 mm free
+# paper preset (2026-12-14) the rule gave the same 2.0, 2.5, 2.0, 1.5 %; with the one before
+# (0.05 mm, steps 0.01, Richardson) 2.0, 2.5, 2.5, 1.5 %; before Richardson in both presets,
+# 4.0, 4.5, 2.5, 4.5 %.
 TOLERANCE = {
     (100.0, 0.3): 0.020,
     (100.0, 0.4): 0.025,

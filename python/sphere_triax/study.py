@@ -22,10 +22,11 @@ resumed by running the same command.
 
 Presets trade accuracy for time (see benchmarks/results/):
 
-- ``ci``: 0.12 mm elements, strain steps of 0.02 (minutes on 2 cores; the regression test)
-- ``reference``: 0.08 mm elements, strain steps of 0.01 (formerly ``medium``)
-- ``paper``: 0.05 mm elements, strain steps of 0.01 with Richardson from 0.02 (the reported
-  Table 1)
+- ``ci``: 0.12 mm elements, strain steps of 0.02 with Richardson from 0.04 (minutes on 2
+  cores; the regression test)
+- ``reference``: 0.08 mm elements, strain steps of 0.005 (formerly ``medium``)
+- ``paper``: 0.08 mm elements (pole 0.02 mm, the symmetric octant for the confined runs),
+  plain strain steps of 0.0025 (the reported Table 1)
 """
 
 from __future__ import annotations
@@ -76,9 +77,17 @@ class Preset:
     field_interval: int = 0
     uniaxial: bool = False  # also the unconfined uniaxial runs (not fitted; RMS comparison)
     pole_size: float | None = None  # mesh.pole_size; None: mesh_size (no pole refinement)
+    # mesh.symmetric for the confined runs: the octant that the rotation x -> y -> z maps
+    # onto itself, so equal-rate walls carry equal forces (the uniaxial runs, one wall pair,
+    # keep the free mesh: there the symmetric mesh only adds two refined poles)
+    symmetric: bool = False
 
-    def mesh(self) -> dict:
-        return {"size": self.mesh_size, "pole_size": self.pole_size or self.mesh_size}
+    def mesh(self, confined: bool = True) -> dict:
+        return {
+            "size": self.mesh_size,
+            "pole_size": self.pole_size or self.mesh_size,
+            "symmetric": self.symmetric and confined,
+        }
 
 
 PRESETS = {
@@ -90,13 +99,16 @@ PRESETS = {
     # 0.05, so it measures the sub-step). The step is also the preset's reported increment:
     # the runs report every 0.005 and end one such step past the model's impingement.
     "reference": Preset(mesh_size=0.08, strain_step=0.005, uniaxial=True),
-    # 0.1 mm (pole 0.025 mm), plain steps of 0.0025 since the front (2026-12-14): max error
-    # 1.26 / 1.71 % (uniaxial / 1:1:1, against the wall-averaged reference; 1.01 % against
-    # the per-wall one it was picked with) in 29 / 76 s there, against 0.76 / 1.37 % in 153 /
-    # 150 s for the former 0.05 mm, steps 0.01 with Richardson (benchmarks/results/front,
-    # points h0.1_pole0.025_de0.0025 and preset_paper). The symmetric 0.08 mm mesh at 0.0025
-    # (0.87 % on 1:1:1, 78 s) is the candidate to replace it.
-    "paper": Preset(mesh_size=0.1, pole_size=0.025, strain_step=0.0025, uniaxial=True),
+    # 0.08 mm (pole 0.02 mm), plain steps of 0.0025, the confined runs on the symmetric mesh
+    # (since 2026-12-18): max error 0.78 / 0.87 % (uniaxial on the free mesh / 1:1:1, against
+    # the wall-averaged reference) in 40 / 78 s on the front (points h0.08_pole0.02_de0.0025
+    # and h0.08_pole0.02_sym_de0.0025), the first 1:1:1 point within 1 %. It replaced 0.1 mm
+    # (pole 0.025 mm) at the same steps, free mesh: 1.26 / 1.71 % in 29 / 76 s (2026-12-14 to
+    # -17), which had replaced 0.05 mm at steps of 0.01 with Richardson: 0.76 / 1.37 % in
+    # 153 / 150 s (point preset_paper).
+    "paper": Preset(
+        mesh_size=0.08, pole_size=0.02, strain_step=0.0025, uniaxial=True, symmetric=True
+    ),
 }
 
 
@@ -156,7 +168,7 @@ def uniaxial_scenes(
                     "final_strain": steps * p.strain_step,
                     "steps": steps,
                 },
-                "mesh": p.mesh(),
+                "mesh": p.mesh(confined=False),
                 "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
                 "output": {"field_interval": p.field_interval},
             }

@@ -57,3 +57,15 @@ def test_presets_add_the_uniaxial_runs():
         assert len(scenes) == 20 and len(uni) == 4, name
         assert set(scenes) - set(uni) == set(study_scenes(name))
         assert {s.loading.final_strain for s in uni.values()} == {0.3}
+
+
+def test_symmetric_preset_meshes_only_the_confined_runs_symmetrically():
+    """The paper preset puts its three-wall runs on the rotation-symmetric octant (equal
+    walls of equal rate) and keeps the free mesh for the one-wall uniaxial runs; a preset
+    without the flag meshes nothing symmetrically."""
+    from sphere_triax.study import preset_scenes
+
+    for name, expected in (("paper", True), ("ci", False)):
+        for key, scene in preset_scenes(name).items():
+            confined = scene.loading.walls == ("x", "y", "z")
+            assert scene.mesh.symmetric == (expected and confined), (name, key)
