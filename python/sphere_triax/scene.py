@@ -152,6 +152,11 @@ class Solver:
     # (10-500 N) by ~1e-9 relative; tighter tolerances only add the last Newton iteration.
     rtol: float = 1e-8
     atol: float = 1e-6  # N, nodal residual of the octant
+    # Convergence relative to the load: Newton also stops once the residual norm is below
+    # force_rtol x the largest wall force of the last converged step (N); 0 = off (atol
+    # alone). The first, unloaded step keeps atol. 1e-4 saves 11-21 % of the iterations and
+    # moves the forces by < 3e-4 relative (benchmarks/results/newton_budget.md).
+    force_rtol: float = 1e-4
     line_search: str = "l2"  # fewer Newton iterations than bt, same forces (issue 8 note)
     max_cutbacks: int = 8  # halvings of a load step before the run stops
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
@@ -417,6 +422,8 @@ def _validate(scene: Scene) -> None:
         _fail("solver.max_newton_iterations", f"must be >= 1, got {s.max_newton_iterations}")
     if s.rtol <= 0 or s.atol <= 0:
         _fail("solver.rtol" if s.rtol <= 0 else "solver.atol", "must be > 0")
+    if not 0 <= s.force_rtol < 0.01:
+        _fail("solver.force_rtol", f"must be in [0, 0.01), got {s.force_rtol}")
     if s.line_search not in ("bt", "basic", "l2", "cp"):
         _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
     if not 0 < s.max_strain_increment <= 1:

@@ -217,6 +217,7 @@ class ParticleProblem:
         )
         self._dof_coords = self.V.tabulate_dof_coordinates()
         self.time = 0.0
+        self._force_scale = 0.0  # N, largest wall force at the last commit (force_rtol)
         #: seconds spent in: residual and Jacobian assembly, SNES solves (assembly + linear
         #: solves + line search), history updates; the linear solve is snes - the assemblies
         self.timings = dict.fromkeys(("residual", "jacobian", "snes", "history"), 0.0)
@@ -377,6 +378,10 @@ class ParticleProblem:
         (the caller restores a checkpoint)."""
         self._residual_norms.clear()
         self._interrupted = 0
+        force_rtol = self.scene.solver.force_rtol
+        if force_rtol > 0:
+            atol = max(self.scene.solver.atol, force_rtol * self._force_scale)
+            self.snes.setTolerances(atol=atol)
         self.u.x.petsc_vec.copy(self.x)
         t0 = time.perf_counter()
         self.snes.solve(None, self.x)
@@ -400,6 +405,12 @@ class ParticleProblem:
         if self.u_start is not None:
             self.u_start.x.array[:] = self.u.x.array
         self.timings["history"] += time.perf_counter() - t0
+        self._update_force_scale()
+
+    def _update_force_scale(self) -> None:
+        """The load that force_rtol is relative to: the largest wall force now (N)."""
+        if self.scene.solver.force_rtol > 0:
+            self._force_scale = float(np.max(np.abs(self.wall_forces())))
 
     def checkpoint(self) -> ProblemState:
         arrays = {"displacement": self.u.x.array.copy()}
@@ -422,6 +433,7 @@ class ParticleProblem:
         if self.u_start is not None:
             self.u_start.x.array[:] = state.arrays["displacement"]
         self.set_time(state.time)
+        self._update_force_scale()  # a resumed run continues with the same tolerance
 
     # -- measurements -------------------------------------------------------------------
     def wall_forces(self) -> np.ndarray:
