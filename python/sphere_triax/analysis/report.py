@@ -177,8 +177,8 @@ def _geometric_dict(t: MaterialTable) -> dict[str, Any]:
     if g is None:
         return {"error": t.geometric_error}
     return {
-        "law": "H_i = H0 (a_i/R)^-q tanh(a_i/(x0 R)) (1 + c omega_i^m), "
-        "omega_i = sum_j!=i (a_j/r_i)^2",
+        "law": "H_i = H0 (a_i/R)^-q tanh(a_i/(x0 R)) (1 + c omega_i^m) exp(b g_i), "
+        "omega_i = sum_j!=i (a_j/r_i)^2, g_i = u_i^2 - mean(u^2), u_i = a_i/R - mean(a/R)",
         **dataclasses.asdict(g.law),
         "rms": g.rms,
         "rms_constant_H": g.rms_constant,
@@ -433,15 +433,18 @@ def geometric_markdown(result: Table1Result) -> list[str]:
     lines = [
         "## Hardness from the contact geometry",
         "",
-        "H_i = H0 (a_i/R)^-q tanh(a_i/(x0 R)) (1 + c omega_i^m), omega_i = sum_{j != i} "
-        "(a_j / r_i)^2 (a_i = sqrt(R^2 - r_i^2): small contacts are harder, except the "
-        "smallest, which are not yet fully plastic (the tanh), and a contact whose neighbours' "
-        "discs approach its plane is harder still; sphere_triax.analysis.geometric_hardness). "
+        "H_i = H0 (a_i/R)^-q tanh(a_i/(x0 R)) (1 + c omega_i^m) exp(b g_i), omega_i = "
+        "sum_{j != i} (a_j / r_i)^2, g_i = u_i^2 - mean(u^2), u_i = a_i/R - mean(a/R) "
+        "(a_i = sqrt(R^2 - r_i^2): small contacts are harder, except the "
+        "smallest, which are not yet fully plastic (the tanh), a contact whose neighbours' "
+        "discs approach its plane is harder still, and the contact that differs from the "
+        "other two in size is harder, the two alike softer (g); "
+        "sphere_triax.analysis.geometric_hardness). "
         "Fitted on the constant-H fit's own points; the target is half its RMS.",
         "",
-        "| sy (MPa) | nu | H0 (MPa) | q | c | m | x0 | RMS (N) | RMS constant H (N) | ratio "
-        "| halves? |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| sy (MPa) | nu | H0 (MPa) | q | c | m | x0 | b | RMS (N) | RMS constant H (N) "
+        "| ratio | halves? |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for t in result.materials:
         g = t.geometric
@@ -451,7 +454,7 @@ def geometric_markdown(result: Table1Result) -> list[str]:
         law = g.law
         lines.append(
             f"| {t.key[0]:g} | {t.key[1]:g} | {law.H0:.1f} | {law.q:.3f} | {law.c:.4f} "
-            f"| {law.m:.2f} | {law.x0:.3f} | {g.rms:.2f} | {g.rms_constant:.2f} "
+            f"| {law.m:.2f} | {law.x0:.3f} | {law.b:.2f} | {g.rms:.2f} | {g.rms_constant:.2f} "
             f"| {fmt(g.rms_ratio, '.3f')} "
             f"| {'yes' if g.rms_ratio <= 0.5 else 'no'} |"
         )
