@@ -37,9 +37,9 @@ b = 7.6-8.9 in all four materials, and takes the RMS ratio to the constant law, 
 same points, from 0.453 / 0.430 / 0.571 / 0.529 (b = 0) to 0.325 / 0.319 / 0.366 / 0.356
 for (sy, nu) = (100, 0.3), (100, 0.4), (200, 0.3), (200, 0.4) (paper preset, the 16
 confined runs of ``sphere-triax study paper``; benchmarks/results/paper_preset/table1.md).
-Fitted on three loadings, it predicts the fourth with a pooled held-out ratio of 0.348 / 0.351 / 0.424 / 0.399
-(benchmarks/geometric_hardness_loo.py, results/geometric_hardness.md).  Tried on those
-curves in exploration scripts that are not kept, and not adopted: Johnson's
+Fitted on three loadings, it predicts the fourth with a pooled held-out ratio of 0.348 /
+0.351 / 0.424 / 0.399 (benchmarks/geometric_hardness_loo.py, results/geometric_hardness.md).
+Tried on those curves in exploration scripts that are not kept, and not adopted: Johnson's
 logarithmic onset min(1, 1 + k ln(a / (x_0 R))) in place of the tanh (0.425 / 0.405 /
 0.533 / 0.490 without g; with g and m fixed at 4, six parameters, 0.294 / 0.292 / 0.322 /
 0.313, but not the parameters above), with that onset other overlap measures in place of
