@@ -26,12 +26,13 @@ pytestmark = pytest.mark.hard_cases
 SY, NU = 100.0, 0.3
 
 
-def scene(material=None, mesh=None, **loading):
+def scene(material=None, mesh=None, solver=None, **loading):
     return scene_from_dict(
         {
             "material": {"yield_stress": SY, "poisson": NU, **(material or {})},
             "loading": loading,
             "mesh": {"size": 0.12, "pole_size": 0.12, **(mesh or {})},
+            "solver": solver or {},
         }
     )
 
@@ -303,11 +304,14 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
     stepping.INTERVAL_RETRIES the run stopped there, front point h0.12_pole0.03_de0.01).
     Stable: the interval is done again from strain 0.05 at half the sub-step and the run
     completes within its budget; its forces at 0.1 match a run at sub-steps of 0.005 from
-    the start (which never meets the barrier) to 0.5 %."""
+    the start (which never meets the barrier) to 0.5 %. Converged to atol alone
+    (force_rtol = 0), as when the barrier was found: at the default force_rtol of 1e-4 of
+    the ~10 N wall force, the cycling at 1e-3 N counts as converged, so the run passes
+    without reaching the floor and the retry under test is not exercised."""
     import logging
 
     base = dict(rates=[1.0, 1.0, 1.0], final_strain=0.1, steps=2)
-    coarse = scene(mesh={"pole_size": 0.03}, **base)
+    coarse = scene(mesh={"pole_size": 0.03}, solver={"force_rtol": 0.0}, **base)
     with caplog.at_level(logging.INFO):
         outcome, problem = simulate(coarse)
     assert outcome.completed, outcome.message
