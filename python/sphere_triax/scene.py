@@ -155,8 +155,10 @@ class Solver:
     # Convergence relative to the load: Newton also stops once the residual norm is below
     # force_rtol x the largest wall force of the last converged step (N); 0 = off (atol
     # alone). The first, unloaded step keeps atol. 1e-4 saves 11-21 % of the iterations and
-    # moves the forces by < 3e-4 relative (benchmarks/results/newton_budget.md).
-    force_rtol: float = 1e-4
+    # moves the forces by < 3e-4 relative (benchmarks/results/newton_budget.md): right for
+    # production runs (the paper preset uses it), wrong for step-convergence studies, whose
+    # differences between step sizes are of that size; so off by default.
+    force_rtol: float = 0.0
     line_search: str = "l2"  # fewer Newton iterations than bt, same forces (issue 8 note)
     max_cutbacks: int = 8  # halvings of a load step before the run stops
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:

@@ -81,6 +81,7 @@ class Preset:
     # onto itself, so equal-rate walls carry equal forces (the uniaxial runs, one wall pair,
     # keep the free mesh: there the symmetric mesh only adds two refined poles)
     symmetric: bool = False
+    force_rtol: float = 0.0  # solver.force_rtol
 
     def mesh(self, confined: bool = True) -> dict:
         return {
@@ -107,7 +108,14 @@ PRESETS = {
     # -17), which had replaced 0.05 mm at steps of 0.01 with Richardson: 0.76 / 1.37 % in
     # 153 / 150 s (point preset_paper).
     "paper": Preset(
-        mesh_size=0.08, pole_size=0.02, strain_step=0.0025, uniaxial=True, symmetric=True
+        mesh_size=0.08,
+        pole_size=0.02,
+        strain_step=0.0025,
+        uniaxial=True,
+        symmetric=True,
+        # Newton to 1e-4 of the wall force: -11 % of the study's run time, H moved by
+        # < 0.005 % (benchmarks/results/table1_presets.md, 2026-12-18)
+        force_rtol=1e-4,
     ),
 }
 
@@ -133,7 +141,11 @@ def study_scenes(preset: str, materials=None, loadings=None) -> dict[str, Scene]
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
                     "mesh": p.mesh(),
-                    "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
+                    "solver": {
+                        "max_strain_increment": p.strain_step,
+                        "richardson": p.richardson,
+                        "force_rtol": p.force_rtol,
+                    },
                     "output": {"field_interval": p.field_interval},
                 }
             )
@@ -169,7 +181,11 @@ def uniaxial_scenes(
                     "steps": steps,
                 },
                 "mesh": p.mesh(confined=False),
-                "solver": {"max_strain_increment": p.strain_step, "richardson": p.richardson},
+                "solver": {
+                    "max_strain_increment": p.strain_step,
+                    "richardson": p.richardson,
+                    "force_rtol": p.force_rtol,
+                },
                 "output": {"field_interval": p.field_interval},
             }
         )
