@@ -29,7 +29,9 @@ from sphere_triax.cli import main
 from sphere_triax.scene import load_scene
 
 NAMES = ["sy100_nu0.3_1-1-1", "sy200_nu0.3_1-1-1"]
-TINY = dict(mesh_size=0.2, strain_step=0.02)
+# force_rtol as the paper preset: a resumed run must converge to the tolerance of the
+# uninterrupted one (relative to the wall force of the checkpointed state)
+TINY = dict(mesh_size=0.2, strain_step=0.02, force_rtol=1e-4)
 FINAL_STRAIN = 0.04
 
 # The same test-only preset for a subprocess (TINY_RICHARDSON=1: with solver.richardson).

@@ -314,6 +314,7 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         wall_time=float(attrs["wall_time"]),
     )
     problem.set_time(loading.time)
+    problem.update_force_scale()  # solver.force_rtol: the uninterrupted run's tolerance
     return Restart(
         loading=loading,
         records=records_from_json(records_text),

@@ -405,10 +405,12 @@ class ParticleProblem:
         if self.u_start is not None:
             self.u_start.x.array[:] = self.u.x.array
         self.timings["history"] += time.perf_counter() - t0
-        self._update_force_scale()
+        self.update_force_scale()
 
-    def _update_force_scale(self) -> None:
-        """The load that force_rtol is relative to: the largest wall force now (N)."""
+    def update_force_scale(self) -> None:
+        """The load that force_rtol is relative to: the largest wall force now (N). Called
+        after every commit and restore, so that a resumed run converges to the same
+        tolerance as the uninterrupted one."""
         if self.scene.solver.force_rtol > 0:
             self._force_scale = float(np.max(np.abs(self.wall_forces())))
 
@@ -433,7 +435,7 @@ class ParticleProblem:
         if self.u_start is not None:
             self.u_start.x.array[:] = state.arrays["displacement"]
         self.set_time(state.time)
-        self._update_force_scale()  # a resumed run continues with the same tolerance
+        self.update_force_scale()
 
     # -- measurements -------------------------------------------------------------------
     def wall_forces(self) -> np.ndarray:
