@@ -31,7 +31,7 @@ from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
 
-def make_scene(size: float, plastic: bool, solver: str):
+def make_scene(size: float, plastic: bool, solver: str, force_rtol: float = 0.0):
     material = {"young": 1.0e4, "poisson": 0.3}
     if plastic:
         material["yield_stress"] = 100.0
@@ -40,7 +40,11 @@ def make_scene(size: float, plastic: bool, solver: str):
             "material": material,
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 6},
             "mesh": {"size": size, "pole_size": size / 4, "degree": 2},
-            "solver": {"max_strain_increment": 0.01, "linear_solver": solver},
+            "solver": {
+                "max_strain_increment": 0.01,
+                "linear_solver": solver,
+                "force_rtol": force_rtol,
+            },
             "output": {"field_interval": 0},
         }
     )
@@ -86,8 +90,8 @@ def floor_parts(problem) -> dict[str, float]:
     return {"jacobian": t_jac, "residual": t_res, "solve": t_solve}
 
 
-def measure(size: float, plastic: bool, solver: str) -> dict:
-    scene = make_scene(size, plastic, solver)
+def measure(size: float, plastic: bool, solver: str, force_rtol: float = 0.0) -> dict:
+    scene = make_scene(size, plastic, solver, force_rtol)
     comm = MPI.COMM_WORLD
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(comm.bcast(tmp if comm.rank == 0 else None))
@@ -152,13 +156,14 @@ def main() -> None:
     ap.add_argument("--sizes", type=float, nargs="+", default=[0.05])
     ap.add_argument("--solvers", nargs="+", default=["mumps"], choices=["mumps", "gamg"])
     ap.add_argument("--out", type=Path, default=None, help="append the table to this file")
+    ap.add_argument("--force-rtol", type=float, default=0.0, help="solver.force_rtol")
     args = ap.parse_args()
     comm = MPI.COMM_WORLD
     rows = []
     for size in args.sizes:
         for solver in args.solvers:
             for plastic in (False, True):
-                rows.append(measure(size, plastic, solver))
+                rows.append(measure(size, plastic, solver, args.force_rtol))
                 if comm.rank == 0:
                     r = rows[-1]
                     print(
@@ -172,7 +177,8 @@ def main() -> None:
             f"\n## {datetime.date.today()}, {platform.node()} ({os.cpu_count()} cores), "
             f"{comm.size} MPI process(es), load average {load:.2f} at the end\n\n"
             f"Command: `python benchmarks/iteration_floor.py --sizes "
-            f"{' '.join(f'{s:g}' for s in args.sizes)} --solvers {' '.join(args.solvers)}`"
+            f"{' '.join(f'{s:g}' for s in args.sizes)} --solvers {' '.join(args.solvers)}"
+            f" --force-rtol {args.force_rtol:g}`"
             f"{' under mpirun -n ' + str(comm.size) if comm.size > 1 else ''}\n\n" + table(rows)
         )
         print(text)
