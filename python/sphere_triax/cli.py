@@ -514,6 +514,10 @@ def _fail_everywhere(comm, e: Exception) -> int:
         flush=True,
     )
     if comm.size > 1:
+        # mpirun forwards what was printed before it tears the job down (as batch.py's
+        # _end_everything): without the pause the line was lost (empty stderr) in one
+        # fresh-clone CI run and in 2 of 45 runs of tests/test_mpi_failure.py; 0 of 20 with it
+        time.sleep(0.2)
         comm.Abort(EXIT_FAILURE)
     return EXIT_FAILURE
 
