@@ -90,6 +90,13 @@ class Preset:
             "symmetric": self.symmetric and confined,
         }
 
+    def solver(self) -> dict:
+        return {
+            "max_strain_increment": self.strain_step,
+            "richardson": self.richardson,
+            "force_rtol": self.force_rtol,
+        }
+
 
 PRESETS = {
     "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True, uniaxial=True),
@@ -141,11 +148,7 @@ def study_scenes(preset: str, materials=None, loadings=None) -> dict[str, Scene]
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
                     "mesh": p.mesh(),
-                    "solver": {
-                        "max_strain_increment": p.strain_step,
-                        "richardson": p.richardson,
-                        "force_rtol": p.force_rtol,
-                    },
+                    "solver": p.solver(),
                     "output": {"field_interval": p.field_interval},
                 }
             )
@@ -181,11 +184,7 @@ def uniaxial_scenes(
                     "steps": steps,
                 },
                 "mesh": p.mesh(confined=False),
-                "solver": {
-                    "max_strain_increment": p.strain_step,
-                    "richardson": p.richardson,
-                    "force_rtol": p.force_rtol,
-                },
+                "solver": p.solver(),
                 "output": {"field_interval": p.field_interval},
             }
         )
