@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import itertools
 import json
 import platform
 import sys
@@ -46,7 +47,7 @@ def reference() -> np.ndarray:
     return np.array([np.mean(f) for f in ref["references"]["1:1:1"]["forces"]])
 
 
-def scene(size, pole, step, symmetric, force_rtol, final=FINAL):
+def scene(size, pole, step, symmetric, force_rtol, final=FINAL, tangent="exact"):
     return scene_from_dict(
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
@@ -54,15 +55,15 @@ def scene(size, pole, step, symmetric, force_rtol, final=FINAL):
                         "output_strains": [s for s in CHECK if s < final] + [final]},
             "mesh": {"size": size, "pole_size": pole, "symmetric": symmetric},
             "solver": {"max_strain_increment": step, "force_rtol": force_rtol,
-                       "linear_solver": "mumps"},
+                       "linear_solver": "mumps", "tangent": tangent},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
 
 
-def measure(size, pole, step, symmetric, force_rtol):
+def measure(size, pole, step, symmetric, force_rtol, tangent="exact"):
     t0 = time.perf_counter()
-    outcome, problem = simulate(scene(size, pole, step, symmetric, force_rtol))
+    outcome, problem = simulate(scene(size, pole, step, symmetric, force_rtol, tangent=tangent))
     wall = time.perf_counter() - t0
     at_check = outcome.records[1 : 1 + len(CHECK)]  # reported at CHECK, then at FINAL
     forces = np.array([np.mean(r.force) for r in at_check])
@@ -113,6 +114,10 @@ def main():
     ap.add_argument("--symmetric", action="store_true")
     ap.add_argument("--coarse", action="store_true")
     ap.add_argument("--force-rtol", type=float, nargs="+", default=[0.0, 1e-4])
+    ap.add_argument(
+        "--tangent", nargs="+", default=["exact"], choices=["exact", "symmetric"],
+        help="solver.tangent: each with each --force-rtol",
+    )  # fmt: skip
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "newton_budget.md")
     args = ap.parse_args()
     if args.coarse:
@@ -120,13 +125,16 @@ def main():
     if args.step is None:
         ap.error("SIZE POLE STEP are required without --coarse")
     ref = reference()
-    simulate(scene(args.size, args.pole, args.step, args.symmetric, 0.0, final=2 * args.step))
+    for tangent in args.tangent:  # compile the forms of every variant before timing
+        simulate(
+            scene(args.size, args.pole, args.step, args.symmetric, 0.0, 2 * args.step, tangent)
+        )
     rows = []
-    for tol in args.force_rtol:
-        m = measure(args.size, args.pole, args.step, args.symmetric, tol)
+    for tangent, tol in itertools.product(args.tangent, args.force_rtol):
+        m = measure(args.size, args.pole, args.step, args.symmetric, tol, tangent)
         err = 100 * (m["forces"] / ref - 1)
         rows.append(
-            f"| {tol:g} | {m['its']} | {m['its_to_0.15']} | {m['cutbacks']} | "
+            f"| {tangent} | {tol:g} | {m['its']} | {m['its_to_0.15']} | {m['cutbacks']} | "
             + " | ".join(f"{e:+.2f} %" for e in err)
             + f" | {np.max(np.abs(err)):.2f} % | {100 * m['spread']:.2f} % | {m['wall']:.1f} |"
             + ("" if m["done"] else " not completed |")
@@ -138,9 +146,9 @@ def main():
         f"{datetime.date.today().isoformat()}\n",
         f"Machine: {platform.node()} ({platform.machine()}), one process, MUMPS. Command: "
         f"`.venv/bin/python benchmarks/newton_budget.py {' '.join(sys.argv[1:])}`\n",
-        "| force_rtol | Newton its to 0.2 | to 0.15 | cutbacks | err 0.05 | err 0.1 | "
+        "| tangent | force_rtol | Newton its to 0.2 | to 0.15 | cutbacks | err 0.05 | err 0.1 | "
         "err 0.15 | max | wall spread | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     with args.out.open("a") as f:

@@ -96,6 +96,7 @@ BAD_SCENES = [
     ('[solver]\nrichardson = "yes"', "solver.richardson", "true or false"),
     ("[solver]\nforce_rtol = -1e-4", "solver.force_rtol", "[0, 0.01)"),
     ("[solver]\nforce_rtol = 0.5", "solver.force_rtol", "[0, 0.01)"),
+    ('[solver]\ntangent = "lu"', "solver.tangent", "'exact' or 'symmetric'"),
     ("[mesh]\ndegree = 5", "mesh.degree", "1, 2 or 3"),
     ("[mesh]\npole_size = 0.1\nsize = 0.05", "mesh.pole_size", "mesh.size"),
     ("[solver]\nlinear_solver = 'cholesky'", "solver.linear_solver", "mumps"),

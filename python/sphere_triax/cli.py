@@ -249,7 +249,11 @@ def _run(args, comm) -> int:
     return 0 if outcome.completed else EXIT_FAILURE
 
 
-def _fit(run_dirs, out: Path, consistency: str, allow_incomplete: bool = False) -> int:
+def _fit(run_dirs, out: Path, consistency: str, allow_incomplete: bool = False, comm=None) -> int:
+    """Fit Table 1 and write it: the inputs checked on rank 0, the materials fitted on all
+    ranks of ``comm`` (each rank a share: analysis.fits.table1), the files written by rank 0."""
+    from mpi4py import MPI
+
     from sphere_triax.analysis.assumptions import plot_assumptions
     from sphere_triax.analysis.table1 import (
         plot_fig3,
@@ -259,41 +263,52 @@ def _fit(run_dirs, out: Path, consistency: str, allow_incomplete: bool = False) 
     )
     from sphere_triax.run_folder import check_creatable, check_fit_inputs
 
-    inputs = check_fit_inputs(run_dirs, allow_incomplete=allow_incomplete)
-    check_creatable(out)
+    comm = comm or MPI.COMM_SELF
+
+    def check():
+        inputs = check_fit_inputs(run_dirs, allow_incomplete=allow_incomplete)
+        check_creatable(out)
+        return inputs
+
+    inputs = _decide_on_rank0(comm, check)
     try:
-        result = table1(run_dirs, consistency=consistency)
-    except (SceneError, ValueError, KeyError) as e:
+        result = table1(run_dirs, consistency=consistency, comm=comm)
+    except (SceneError, ValueError, KeyError) as e:  # the same error on every rank
         raise UsageError(_one_line(e)) from None
-    incomplete = [f"{i.folder} ({i.status})" for i in inputs if not i.complete]
-    if incomplete:
-        note = f"Incomplete runs, fitted up to their last converged step: {', '.join(incomplete)}."
-        result = dataclasses.replace(
-            result,
-            notes=(note, *result.notes),
-            options={**result.options, "incomplete_runs": incomplete},
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    paths = write_table1(result, out)
-    write_dem_parameters(result, out)
-    keys = [m.key for m in result.materials]
-    for sy, nu in keys:
-        plot_fig3(result, out / f"fig3_sy{sy:g}_nu{nu:g}.png", material=(sy, nu))
-    for t in result.materials:
-        if t.assumptions:
-            plot_assumptions(
-                f"sy = {t.key[0]:g} MPa, nu = {t.key[1]:g}, H = {t.fit.H:.1f} MPa",
-                t.assumptions,
-                out / f"assumptions_sy{t.key[0]:g}_nu{t.key[1]:g}.png",
+
+    def write():
+        nonlocal result
+        incomplete = [f"{i.folder} ({i.status})" for i in inputs if not i.complete]
+        if incomplete:
+            note = (
+                f"Incomplete runs, fitted up to their last converged step: {', '.join(incomplete)}."
             )
-    print(paths["md"].read_text(), end="")
-    return 0
+            result = dataclasses.replace(
+                result,
+                notes=(note, *result.notes),
+                options={**result.options, "incomplete_runs": incomplete},
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        paths = write_table1(result, out)
+        write_dem_parameters(result, out)
+        keys = [m.key for m in result.materials]
+        for sy, nu in keys:
+            plot_fig3(result, out / f"fig3_sy{sy:g}_nu{nu:g}.png", material=(sy, nu))
+        for t in result.materials:
+            if t.assumptions:
+                plot_assumptions(
+                    f"sy = {t.key[0]:g} MPa, nu = {t.key[1]:g}, H = {t.fit.H:.1f} MPa",
+                    t.assumptions,
+                    out / f"assumptions_sy{t.key[0]:g}_nu{t.key[1]:g}.png",
+                )
+        print(paths["md"].read_text(), end="")
+        return 0
+
+    return _decide_on_rank0(comm, write)
 
 
 def _fit_command(args, comm) -> int:
-    return _decide_on_rank0(
-        comm, lambda: _fit(args.runs, args.out, args.consistency, args.allow_incomplete)
-    )
+    return _fit(args.runs, args.out, args.consistency, args.allow_incomplete, comm)
 
 
 def _study(args, comm) -> int:
@@ -447,7 +462,7 @@ def _study_preset(args, comm) -> int:
     if status not in (0, EXIT_FAILURE):  # interrupted: the same command continues
         return status
 
-    def fit():
+    def what_to_fit():
         entries = batch.read_manifest(plan.out)
         names = [job.name for job in plan.batch.jobs]
         unfinished = [n for n in names if entries[n]["status"] != "done"]
@@ -457,11 +472,14 @@ def _study_preset(args, comm) -> int:
             print(f"study: {runs} did not complete: {', '.join(unfinished)}")
         if not folders:
             print("study: no run holds curves: nothing to fit")
-            return EXIT_FAILURE
-        # the fit says which runs are incomplete (fitted up to their last converged step)
-        return _fit(folders, plan.out / "table1", "first_order", bool(unfinished))
+        return folders, bool(unfinished)
 
-    fitted = _decide_on_rank0(comm, fit)
+    folders, unfinished = _decide_on_rank0(comm, what_to_fit)
+    if not folders:
+        return EXIT_FAILURE
+    # every rank fits a share of the materials; the fit says which runs are incomplete
+    # (fitted up to their last converged step)
+    fitted = _fit(folders, plan.out / "table1", "first_order", unfinished, comm)
     return fitted or status
 
 

@@ -160,6 +160,13 @@ class Solver:
     # differences between step sizes are of that size; so off by default.
     force_rtol: float = 0.0
     line_search: str = "l2"  # fewer Newton iterations than bt, same forces (issue 8 note)
+    # The matrix Newton solves with: "exact", the consistent tangent (non-symmetric where the
+    # material flows: the finite-strain return map), or "symmetric", its symmetric part
+    # (J + J^T) / 2, which MUMPS factorises as LDL^T (half the work of LU). The residual is
+    # the same, so Newton converges to the same state; near the solution the convergence is
+    # linear at the (small) rate of the asymmetry instead of quadratic
+    # (benchmarks/results/newton_budget.md).
+    tangent: str = "exact"
     max_cutbacks: int = 8  # halvings of a load step before the run stops
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
@@ -426,6 +433,8 @@ def _validate(scene: Scene) -> None:
         _fail("solver.rtol" if s.rtol <= 0 else "solver.atol", "must be > 0")
     if not 0 <= s.force_rtol < 0.01:
         _fail("solver.force_rtol", f"must be in [0, 0.01), got {s.force_rtol}")
+    if s.tangent not in ("exact", "symmetric"):
+        _fail("solver.tangent", f"must be 'exact' or 'symmetric', got {s.tangent!r}")
     if s.line_search not in ("bt", "basic", "l2", "cp"):
         _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
     if not 0 < s.max_strain_increment <= 1:

@@ -100,6 +100,8 @@ def petsc_options(
         "snes_divergence_tolerance": "-1",
     }
     opts.update(LINEAR_SOLVERS[linear_solver])
+    if s.tangent == "symmetric" and linear_solver == "mumps":
+        opts["pc_type"] = "cholesky"  # MUMPS LDL^T (SYM = 2: the matrix is indefinite)
     opts.update(s.petsc_options)
     opts.update(extra or {})
     return opts
@@ -280,6 +282,7 @@ class ParticleProblem:
             opts[self.prefix + k] = v
         self.b = compat.create_vector(self.V, self.residual)
         self.A = compat.create_matrix(self.jacobian)
+        self._transpose = None  # A^T's storage for solver.tangent = "symmetric"
         self.x = self.u.x.petsc_vec.copy()
         snes = PETSc.SNES().create(self.comm)
         snes.setOptionsPrefix(self.prefix)
@@ -350,8 +353,22 @@ class ParticleProblem:
         A.zeroEntries()
         fem.petsc.assemble_matrix(A, self.jacobian, self.bcs)
         A.assemble()
+        if self.scene.solver.tangent == "symmetric":
+            self._symmetrize(A)
         self.timings["jacobian"] += time.perf_counter() - t0
         self.evaluations["jacobian"] += 1
+
+    def _symmetrize(self, A) -> None:
+        """A <- (A + A^T) / 2 (solver.tangent = "symmetric"): exactly symmetric in floating
+        point and independent of the dof numbering, so serial and parallel runs take the same
+        Newton path. The transpose's storage is kept from the first call."""
+        if self._transpose is None:
+            self._transpose = A.transpose(PETSc.Mat())
+        else:
+            A.transpose(self._transpose)
+        A.axpy(1.0, self._transpose, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+        A.scale(0.5)
+        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
 
     def assemble_system(self) -> None:
         """The Jacobian into ``A`` and the residual into ``b`` at the current displacement,

@@ -82,6 +82,7 @@ class Preset:
     # keep the free mesh: there the symmetric mesh only adds two refined poles)
     symmetric: bool = False
     force_rtol: float = 0.0  # solver.force_rtol
+    tangent: str = "exact"  # solver.tangent
 
     def mesh(self, confined: bool = True) -> dict:
         return {
@@ -95,6 +96,7 @@ class Preset:
             "max_strain_increment": self.strain_step,
             "richardson": self.richardson,
             "force_rtol": self.force_rtol,
+            "tangent": self.tangent,
         }
 
 
@@ -123,6 +125,10 @@ PRESETS = {
         # Newton to 1e-4 of the wall force: -11 % of the study's run time, H moved by
         # < 0.005 % (benchmarks/results/table1_presets.md, 2026-12-18)
         force_rtol=1e-4,
+        # Newton on the tangent's symmetric part, factorised as LDL^T: 373 against 372
+        # iterations, the same forces to the 0.01 % printed, -11 % wall time (1:1:1 to 0.2,
+        # benchmarks/results/newton_budget.md, 2026-12-18 session 8)
+        tangent="symmetric",
     ),
 }
 

@@ -497,3 +497,69 @@ def test_fig3_fills_every_tied_most_deformed_contact(dataset, tmp_path, monkeypa
     ]
     assert solid == [3, 2, 1, 1]
     assert [e["main_axes"] for e in info["loadings"]] == ["xyz", "xy", "x", "x"]
+
+
+# ------------------------------------------------------------------ order and ranks
+def test_fit_does_not_depend_on_the_order_of_the_folders(tmp_path):
+    """The bootstrap resamples runs by index: with one loading made at 1.1 H the resamples
+    differ, and the folders given in reverse order must still give the same interval (the
+    runs are put in loading order before the fit)."""
+    dirs = []
+    for rates, label in zip(RATES, LABELS, strict=True):
+        H = 1.1 * 182.2 if label == "1:0.5:0.5" else 182.2
+        dirs.append(write_run(tmp_path / label.replace(":", "-"), 100.0, 0.3, rates, H))
+    forward = table1(dirs, n_bootstrap=30, seed=3, fit_variants=False).materials[0]
+    backward = table1(dirs[::-1], n_bootstrap=30, seed=3, fit_variants=False).materials[0]
+    assert forward.fit.ci_bootstrap[1] > forward.fit.ci_bootstrap[0] * 1.01  # not collapsed
+    assert backward.fit.ci_bootstrap == forward.fit.ci_bootstrap
+    assert backward.fit.H == forward.fit.H
+    assert [r.name for r in backward.material.runs] == sorted(LABELS)
+
+
+def test_materials_shared_between_ranks_give_the_serial_result(dataset, monkeypatch):
+    """table1(comm=...) fits each material on one rank (round robin) and every rank gets
+    the whole result, equal to the serial fit's (under mpirun -n 2 in CI; on one process
+    the single rank fits everything)."""
+    from mpi4py import MPI
+
+    from sphere_triax.analysis import fits
+
+    _, dirs, serial = dataset
+    comm = MPI.COMM_WORLD
+    calls = []
+    original = fits._material_table
+    monkeypatch.setattr(
+        fits, "_material_table", lambda key, *a, **k: calls.append(key) or original(key, *a, **k)
+    )
+    shared = table1(
+        dirs, loading_sets={"triaxial only": ["1:1:1"]}, n_bootstrap=20, seed=1, comm=comm
+    )
+    n = len(serial.materials)
+    assert comm.allreduce(len(calls)) == n  # each material fitted once, on one rank
+    assert len(calls) == len(range(comm.rank, n, comm.size))
+    assert [t.key for t in shared.materials] == [t.key for t in serial.materials]
+    for a, b in zip(shared.materials, serial.materials, strict=True):
+        assert (a.fit.H, a.fit.rms, a.fit.ci_bootstrap) == (b.fit.H, b.fit.rms, b.fit.ci_bootstrap)
+        assert a.sensitivity == b.sensitivity
+        assert a.variant_free.H_inf == b.variant_free.H_inf
+
+
+def test_a_failing_material_fails_the_fit_on_every_rank(dataset, monkeypatch):
+    """The second material fails (on rank 1 under mpirun -n 2): every rank raises the same
+    error, none is left waiting for the others."""
+    from mpi4py import MPI
+
+    from sphere_triax.analysis import fits
+
+    _, dirs, serial = dataset
+    bad = serial.materials[1].key
+    original = fits._material_table
+
+    def fail_one(key, *a, **k):
+        if key == bad:
+            raise ValueError(f"material {key}: no usable points")
+        return original(key, *a, **k)
+
+    monkeypatch.setattr(fits, "_material_table", fail_one)
+    with pytest.raises(ValueError, match=r"no usable points"):
+        table1(dirs, n_bootstrap=0, fit_variants=False, comm=MPI.COMM_WORLD)

@@ -136,6 +136,71 @@ def _fit_variants(mat: MaterialRuns, consistency: str, kw) -> tuple[dict, dict[s
     return variants, errors
 
 
+def _material_table(
+    key, mat_all, *, sets, consistency, n_bootstrap, confidence, seed, kw, fit_variants
+) -> MaterialTable:
+    """Everything Table 1 reports for one material (table1's work per material)."""
+    ctx = f"material sy={key[0]:g} MPa, nu={key[1]:g}"
+    mat, unconfined = mat_all.split_unconfined()
+    try:
+        fits = {
+            mode: fit_hardness(
+                mat.runs,
+                mat.R0,
+                mat.kappa,
+                consistency=mode,
+                n_bootstrap=n_bootstrap if mode == consistency else 0,
+                confidence=confidence,
+                seed=seed,
+                **kw,
+            )
+            for mode in ("first_order", "exact")
+        }
+    except ValueError as e:
+        raise ValueError(f"{ctx} ({', '.join(map(str, mat.run_dirs))}): {e}") from e
+    main = fits[consistency]
+    variants, errors = (
+        _fit_variants(mat, consistency, kw) if fit_variants else ({"fixed": None, "free": None}, {})
+    )
+    limits = [model_limit(r.d, r.walls, mat.R0, main.H, mat.kappa, consistency) for r in mat.runs]
+    geometric, geometric_error = None, None
+    try:
+        geometric = fit_geometric_hardness(mat.runs, mat.R0, mat.kappa, main)
+    except (ValueError, RuntimeError) as e:
+        geometric_error = str(e)
+    with_unconfined = None
+    if unconfined is not None:
+        try:
+            with_unconfined = fit_hardness(
+                mat_all.runs, mat.R0, mat.kappa, consistency=consistency, n_bootstrap=0, **kw
+            )
+        except ValueError as e:
+            raise ValueError(f"{ctx}, with the unconfined runs: {e}") from e
+    fitted = np.concatenate(
+        [r.strain(mat.R0)[m.any(axis=1)] for r, m in zip(mat.runs, main.masks, strict=True)]
+    )
+    return MaterialTable(
+        material=mat,
+        fit=main,
+        fit_first_order=fits["first_order"],
+        fit_exact=fits["exact"],
+        variant_fixed=variants["fixed"],
+        variant_free=variants["free"],
+        variant_errors=errors,
+        sensitivity=sensitivity(mat, sets, {"consistency": consistency, **kw}),
+        limits=limits,
+        fitted_strain_max=float(fitted.max()) if fitted.size else 0.0,
+        paper=paper_reference(*key),
+        rms_definitions=material_rms_definitions(mat, main, unconfined=unconfined),
+        extension=material_extension(mat, main.H, consistency),
+        geometric=geometric,
+        geometric_error=geometric_error,
+        assumptions=_assumptions(mat, main.H),
+        unconfined=unconfined,
+        fit_with_unconfined=with_unconfined,
+    )
+
+
 def table1(
     run_dirs: Iterable[str | Path],
     loading_sets: Mapping[str, Sequence[str]] | Sequence[Sequence[str]] | None = None,
@@ -146,6 +211,7 @@ def table1(
     seed: int = 0,
     max_strain: float | None = None,
     fit_variants: bool = True,
+    comm=None,
 ) -> Table1Result:
     """Fit Table 1: one constant hardness per material over all its confined loadings.
 
@@ -172,73 +238,29 @@ def table1(
             f"loading_sets name loadings {unknown} that no run has (known: {sorted(all_labels)})"
         )
     kw = {"max_strain": max_strain}
-    tables = []
-    for key, mat_all in groups.items():
-        ctx = f"material sy={key[0]:g} MPa, nu={key[1]:g}"
-        mat, unconfined = mat_all.split_unconfined()
+    settings = {
+        "sets": sets,
+        "consistency": consistency,
+        "n_bootstrap": n_bootstrap,
+        "confidence": confidence,
+        "seed": seed,
+        "kw": kw,
+        "fit_variants": fit_variants,
+    }
+    items = list(groups.items())
+    size, rank = (1, 0) if comm is None else (comm.size, comm.rank)
+    mine = []  # (index, table or None, error or None): this rank's share of the materials
+    for i in range(rank, len(items), size):
         try:
-            fits = {
-                mode: fit_hardness(
-                    mat.runs,
-                    mat.R0,
-                    mat.kappa,
-                    consistency=mode,
-                    n_bootstrap=n_bootstrap if mode == consistency else 0,
-                    confidence=confidence,
-                    seed=seed,
-                    **kw,
-                )
-                for mode in ("first_order", "exact")
-            }
+            mine.append((i, _material_table(*items[i], **settings), None))
         except ValueError as e:
-            raise ValueError(f"{ctx} ({', '.join(map(str, mat.run_dirs))}): {e}") from e
-        main = fits[consistency]
-        variants, errors = (
-            _fit_variants(mat, consistency, kw)
-            if fit_variants
-            else ({"fixed": None, "free": None}, {})
-        )
-        limits = [
-            model_limit(r.d, r.walls, mat.R0, main.H, mat.kappa, consistency) for r in mat.runs
-        ]
-        geometric, geometric_error = None, None
-        try:
-            geometric = fit_geometric_hardness(mat.runs, mat.R0, mat.kappa, main)
-        except (ValueError, RuntimeError) as e:
-            geometric_error = str(e)
-        with_unconfined = None
-        if unconfined is not None:
-            try:
-                with_unconfined = fit_hardness(
-                    mat_all.runs, mat.R0, mat.kappa, consistency=consistency, n_bootstrap=0, **kw
-                )
-            except ValueError as e:
-                raise ValueError(f"{ctx}, with the unconfined runs: {e}") from e
-        fitted = np.concatenate(
-            [r.strain(mat.R0)[m.any(axis=1)] for r, m in zip(mat.runs, main.masks, strict=True)]
-        )
-        tables.append(
-            MaterialTable(
-                material=mat,
-                fit=main,
-                fit_first_order=fits["first_order"],
-                fit_exact=fits["exact"],
-                variant_fixed=variants["fixed"],
-                variant_free=variants["free"],
-                variant_errors=errors,
-                sensitivity=sensitivity(mat, sets, {"consistency": consistency, **kw}),
-                limits=limits,
-                fitted_strain_max=float(fitted.max()) if fitted.size else 0.0,
-                paper=paper_reference(*key),
-                rms_definitions=material_rms_definitions(mat, main, unconfined=unconfined),
-                extension=material_extension(mat, main.H, consistency),
-                geometric=geometric,
-                geometric_error=geometric_error,
-                assumptions=_assumptions(mat, main.H),
-                unconfined=unconfined,
-                fit_with_unconfined=with_unconfined,
-            )
-        )
+            mine.append((i, None, str(e)))
+    done = mine if comm is None else [x for part in comm.allgather(mine) for x in part]
+    done.sort(key=lambda x: x[0])
+    errors = [e for _, _, e in done if e is not None]
+    if errors:  # the same error on every rank: the first material's, as in a serial fit
+        raise ValueError(errors[0])
+    tables = [t for _, t, _ in done]
     options = {
         "consistency": consistency,
         "n_bootstrap": n_bootstrap,

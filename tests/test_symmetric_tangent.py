@@ -1,0 +1,94 @@
+"""Newton on the symmetric part of the tangent (solver.tangent = "symmetric", issue 8).
+
+The finite-strain return map's consistent tangent is not symmetric where the material
+flows; its symmetric part (J + J^T) / 2 is, and MUMPS factorises it as LDL^T. The residual
+is unchanged, so Newton must reach the same converged state: the reference is the run with
+the exact tangent, converged to the same absolute tolerance (1e-6 N moves the forces by
+~1e-9 relative)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from dolfinx import fem
+from mpi4py import MPI
+
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.simulation import simulate
+
+
+def coarse_1_1_1(tangent: str):
+    return scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.3},
+            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3},
+            "mesh": {"size": 0.15, "pole_size": 0.05},
+            "solver": {
+                "max_strain_increment": 0.005,
+                "linear_solver": "mumps",
+                "tangent": tangent,
+            },
+            "output": {"field_interval": 0},
+        }
+    )
+
+
+@pytest.fixture(scope="module")
+def runs():
+    out = {}
+    for tangent in ("exact", "symmetric"):
+        outcome, problem = simulate(coarse_1_1_1(tangent))
+        assert outcome.completed, outcome.message
+        out[tangent] = (outcome, problem)
+    return out
+
+
+def _frobenius(mat) -> float:
+    return mat.norm(norm_type=3)  # PETSc NORM_FROBENIUS, collective
+
+
+def test_the_exact_tangent_is_not_symmetric_where_the_material_flows(runs):
+    """What the option is for: at the plastic end state the consistent tangent's
+    antisymmetric part is well above round-off (else LDL^T would be exact Newton)."""
+    _, problem = runs["exact"]
+    problem.assemble_system()
+    J = problem.A.copy()
+    asym = J.copy()
+    asym.axpy(-1.0, J.transpose(), structure=J.Structure.DIFFERENT_NONZERO_PATTERN)
+    assert _frobenius(asym) > 1e-8 * _frobenius(J)
+
+
+def test_symmetric_tangent_is_the_symmetric_part_and_factorised_as_ldlt(runs):
+    _, problem = runs["symmetric"]
+    assert problem.options["pc_type"] == "cholesky"
+    assert problem.snes.getKSP().getPC().getType() == "cholesky"
+    problem.assemble_system()
+    A = problem.A
+    # the exact consistent tangent at the same state, assembled apart from the solver
+    J = A.duplicate()
+    J.zeroEntries()
+    fem.petsc.assemble_matrix(J, problem.jacobian, problem.bcs)
+    J.assemble()
+    half = J.copy()
+    half.axpy(1.0, J.transpose(), structure=J.Structure.DIFFERENT_NONZERO_PATTERN)
+    half.scale(0.5)
+    diff = half.copy()
+    diff.axpy(-1.0, A, structure=A.Structure.DIFFERENT_NONZERO_PATTERN)
+    assert _frobenius(diff) <= 1e-14 * _frobenius(A)
+    skew = A.copy()
+    skew.axpy(-1.0, A.transpose(), structure=A.Structure.DIFFERENT_NONZERO_PATTERN)
+    assert _frobenius(skew) == 0.0  # exactly symmetric: (a + b) / 2 = (b + a) / 2
+
+
+def test_symmetric_tangent_reaches_the_exact_tangents_forces(runs):
+    exact, symmetric = (np.array([r.force for r in runs[t][0].records]) for t in runs)
+    assert np.abs(symmetric - exact).max() <= 1e-7 * np.abs(exact).max()
+
+
+def test_symmetric_tangent_costs_few_extra_iterations(runs):
+    """Newton on (J + J^T) / 2 converges linearly near the solution, at the rate of the
+    asymmetry: it may need an iteration more per sub-step at atol, not many."""
+    its = {t: sum(r.newton_iterations for r in runs[t][0].records) for t in runs}
+    substeps = sum(r.substeps for r in runs["exact"][0].records)
+    assert its["symmetric"] <= its["exact"] + substeps
+    assert MPI.COMM_WORLD.allreduce(its["symmetric"], op=MPI.MAX) == its["symmetric"]
