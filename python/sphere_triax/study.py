@@ -26,7 +26,8 @@ Presets trade accuracy for time (see benchmarks/results/):
   cores; the regression test)
 - ``reference``: 0.08 mm elements, strain steps of 0.005 (formerly ``medium``)
 - ``paper``: 0.08 mm elements (pole 0.02 mm, the symmetric octant for the confined runs),
-  plain strain steps of 0.0025 (the reported Table 1)
+  plain strain steps of 0.0025, Newton to force_rtol 1e-4 on the symmetric tangent (the
+  reported Table 1; 14 min on 2 idle cores, benchmarks/results/table1_presets.md)
 """
 
 from __future__ import annotations
