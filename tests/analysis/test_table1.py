@@ -501,19 +501,26 @@ def test_fig3_fills_every_tied_most_deformed_contact(dataset, tmp_path, monkeypa
 
 # ------------------------------------------------------------------ order and ranks
 def test_fit_does_not_depend_on_the_order_of_the_folders(tmp_path):
-    """The bootstrap resamples runs by index: with one loading made at 1.1 H the resamples
-    differ, and the folders given in reverse order must still give the same interval (the
-    runs are put in loading order before the fit)."""
+    """The bootstrap resamples whole runs: with one loading made at 1.1 H the resamples
+    differ, and the folders given in reverse order must give the same interval (runs are
+    resampled in name order), while the report keeps the order given."""
     dirs = []
     for rates, label in zip(RATES, LABELS, strict=True):
         H = 1.1 * 182.2 if label == "1:0.5:0.5" else 182.2
         dirs.append(write_run(tmp_path / label.replace(":", "-"), 100.0, 0.3, rates, H))
     forward = table1(dirs, n_bootstrap=30, seed=3, fit_variants=False).materials[0]
     backward = table1(dirs[::-1], n_bootstrap=30, seed=3, fit_variants=False).materials[0]
-    assert forward.fit.ci_bootstrap[1] > forward.fit.ci_bootstrap[0] * 1.01  # not collapsed
-    assert backward.fit.ci_bootstrap == forward.fit.ci_bootstrap
-    assert backward.fit.H == forward.fit.H
-    assert [r.name for r in backward.material.runs] == sorted(LABELS)
+    lo, hi = forward.fit.ci_bootstrap
+    assert hi > lo * 1.01  # the resamples differ
+    # equal to the optimiser's termination (REL_H: the summation order moves the fits by
+    # 5e-10 in H and 1.5e-9 in the bootstrap, measured); resampled in the order given, the
+    # interval's upper end moved by 1.07 MPa (5e-3)
+    assert backward.fit.ci_bootstrap == pytest.approx((lo, hi), rel=REL_H)
+    assert np.sort(backward.fit.bootstrap_H) == pytest.approx(
+        np.sort(forward.fit.bootstrap_H), rel=REL_H
+    )
+    assert backward.fit.H == pytest.approx(forward.fit.H, rel=REL_H)
+    assert [r.name for r in backward.material.runs] == LABELS[::-1]
 
 
 def test_materials_shared_between_ranks_give_the_serial_result(dataset, monkeypatch):

@@ -339,9 +339,12 @@ def fit_hardness(
     rms_runs, n_runs = _per_run_rms(runs, masks, R0, kappa, H, consistency)
 
     rng = np.random.default_rng(seed)
+    # resampled from the runs in name order, so that the interval does not depend on the
+    # order the run folders were given in (the names are unique: analysis.runs)
+    canonical = sorted(runs, key=lambda r: r.name)
     boot = []
     for _ in range(n_bootstrap if len(runs) > 1 else 0):
-        sample = [runs[i] for i in rng.integers(0, len(runs), len(runs))]
+        sample = [canonical[i] for i in rng.integers(0, len(runs), len(runs))]
         try:
             b = _fit_constant(sample, R0, kappa, H, consistency, max_strain, force_tol)[0]
         except ValueError:  # a resample without usable points

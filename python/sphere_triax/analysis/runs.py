@@ -90,8 +90,7 @@ class MaterialRuns:
 def collect_runs(run_dirs: Iterable[str | Path]) -> dict[MaterialKey, MaterialRuns]:
     """Read every folder's scene.toml and curves; group by material (yield_stress, poisson).
 
-    Within a group the runs are in the order of their loading labels (then folders), whatever
-    the order given.  Run.walls comes from ``scene.loading.walls``, the loading label from the rates
+    Run.walls comes from ``scene.loading.walls``, the loading label from the rates
     (``"1:1:0.5"``; ``" (walls z)"`` is appended when not all three wall pairs exist).  When a
     label occurs twice in a group, Run.name gets the folder name appended.  Rows with
     non-finite d or F on an existing wall are dropped.  Raises ValueError for a folder without
@@ -126,9 +125,7 @@ def collect_runs(run_dirs: Iterable[str | Path]) -> dict[MaterialKey, MaterialRu
 
     out = {}
     for key in sorted(grouped):
-        # in loading order, then folder: the fit (its bootstrap resamples runs by index) and
-        # the report do not depend on the order the folders were given in
-        items = sorted(grouped[key], key=lambda e: (e[2], str(e[1])))
+        items = grouped[key]
         for attr, what in (("radius", "particle radius"), ("young", "Young's modulus")):
             src = "particle" if attr == "radius" else "material"
             vals = {getattr(getattr(s, src), attr) for s, *_ in items}
