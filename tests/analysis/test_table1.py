@@ -526,29 +526,30 @@ def test_fit_does_not_depend_on_the_order_of_the_folders(tmp_path):
 def test_materials_shared_between_ranks_give_the_serial_result(dataset, monkeypatch):
     """table1(comm=...) fits each material on one rank (round robin) and every rank gets
     the whole result, equal to the serial fit's (under mpirun -n 2 in CI; on one process
-    the single rank fits everything)."""
+    the single rank fits everything). Two loadings per material keep it cheap."""
     from mpi4py import MPI
 
     from sphere_triax.analysis import fits
 
-    _, dirs, serial = dataset
+    _, all_dirs, _ = dataset
+    dirs = [d for d in all_dirs if d.name.endswith(("_1-1-1", "_1-1-0.5"))]
+    options = {"n_bootstrap": 10, "seed": 1, "fit_variants": False}
+    serial = table1(dirs, **options)
     comm = MPI.COMM_WORLD
     calls = []
     original = fits._material_table
     monkeypatch.setattr(
         fits, "_material_table", lambda key, *a, **k: calls.append(key) or original(key, *a, **k)
     )
-    shared = table1(
-        dirs, loading_sets={"triaxial only": ["1:1:1"]}, n_bootstrap=20, seed=1, comm=comm
-    )
+    shared = table1(dirs, comm=comm, **options)
     n = len(serial.materials)
+    assert n == 2
     assert comm.allreduce(len(calls)) == n  # each material fitted once, on one rank
     assert len(calls) == len(range(comm.rank, n, comm.size))
     assert [t.key for t in shared.materials] == [t.key for t in serial.materials]
     for a, b in zip(shared.materials, serial.materials, strict=True):
         assert (a.fit.H, a.fit.rms, a.fit.ci_bootstrap) == (b.fit.H, b.fit.rms, b.fit.ci_bootstrap)
         assert a.sensitivity == b.sensitivity
-        assert a.variant_free.H_inf == b.variant_free.H_inf
 
 
 def test_a_failing_material_fails_the_fit_on_every_rank(dataset, monkeypatch):
@@ -558,7 +559,8 @@ def test_a_failing_material_fails_the_fit_on_every_rank(dataset, monkeypatch):
 
     from sphere_triax.analysis import fits
 
-    _, dirs, serial = dataset
+    _, all_dirs, serial = dataset
+    dirs = [d for d in all_dirs if d.name.endswith(("_1-1-1", "_1-1-0.5"))]
     bad = serial.materials[1].key
     original = fits._material_table
 
