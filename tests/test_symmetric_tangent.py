@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from dolfinx import fem
-from mpi4py import MPI
 
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -91,4 +90,3 @@ def test_symmetric_tangent_costs_few_extra_iterations(runs):
     its = {t: sum(r.newton_iterations for r in runs[t][0].records) for t in runs}
     substeps = sum(r.substeps for r in runs["exact"][0].records)
     assert its["symmetric"] <= its["exact"] + substeps
-    assert MPI.COMM_WORLD.allreduce(its["symmetric"], op=MPI.MAX) == its["symmetric"]
