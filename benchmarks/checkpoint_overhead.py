@@ -67,7 +67,7 @@ def run(size, degree, walls, strain, steps, budget) -> str:
                 "final_strain": strain,
                 "steps": steps,
             },
-            "mesh": {"size": size, "degree": degree},
+            "mesh": {"size": size, "degree": degree, "patch_refinement": False},
             "output": {"field_interval": 0, "checkpoint_interval": 1},
         }
     )

@@ -1,8 +1,10 @@
 """Do the default meshes resolve the contact? (issue 8, item 4)
 
-1:1:1, sy 100 MPa, nu 0.3, to strain 0.1 reported every 0.01, load step 0.005, at mesh sizes
-0.1, 0.08, 0.06, 0.05 mm with the default pole refinement (pole_size = size / 4 within
-0.75 size of each pole, back to size at 3 size), and a finer reference at 0.04 mm. Reports:
+1:1:1, sy 100 MPa, nu 0.3, to strain 0.15 reported every 0.01, load step 0.005, at mesh sizes
+0.1, 0.08, 0.06, 0.05 mm with the default refinement (Scene.size_zones: the pole zone,
+pole_size = size / 4 within 0.75 size of each pole, back to size at 3 size; and the patch
+zone, max(size / 2, R0 / 10) out to the contact radius at strain 0.15, 0.26 mm, back to
+size 1.5 size further), and a finer reference at 0.04 mm. Reports:
 
 - the spread of the three walls, max_i |F_i - mean F| / mean F, at every strain >= 0.01
   (target: <= 1 % for every size <= 0.1);
@@ -44,7 +46,7 @@ def scene(size: float, penalty: float = 100.0):
     return scene_from_dict(
         {
             "material": {"young": 1.0e4, "poisson": 0.3, "yield_stress": 100.0},
-            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.1, "steps": 10},
+            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.15, "steps": 15},
             "mesh": {"size": size, "degree": 2},
             "contact": {"penalty_factor": penalty},
             "solver": {"max_strain_increment": 0.005},
@@ -114,7 +116,7 @@ def main() -> None:
         "| F(10000) / F(100) - 1 |",
         "|---|---|---|---|---|---|",
     ]
-    for e in (0.02, 0.05, 0.1):
+    for e in (0.02, 0.05, 0.1, 0.15):
         i = int(np.argmin(np.abs(pen[100.0]["strain"] - e)))
         f = {k: pen[k]["F"][i].mean() for k in PENALTIES}
         lines.append(

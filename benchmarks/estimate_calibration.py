@@ -21,10 +21,14 @@ from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
+_OFF = {"patch_refinement": False}  # the meshes of the calibration, before the patch zone
 MESHES = [
-    *({"size": h, "pole_size": h} for h in (0.25, 0.15, 0.12, 0.1, 0.08, 0.06, 0.05, 0.04)),
-    {"size": 0.1, "pole_size": 0.04}, {"size": 0.08, "pole_size": 0.02},
-    {"size": 0.1, "pole_size": 0.01}, {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1},
+    *({"size": h, "pole_size": h, **_OFF} for h in (0.25, 0.15, 0.12, 0.1, 0.08, 0.06, 0.05, 0.04)),
+    {"size": 0.1, "pole_size": 0.04, **_OFF}, {"size": 0.08, "pole_size": 0.02, **_OFF},
+    {"size": 0.1, "pole_size": 0.01, **_OFF},
+    {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1, **_OFF},
+    # the default refinement (pole and patch zones, the default loading's strain 0.2)
+    {"size": 0.12}, {"size": 0.1}, {"size": 0.08}, {"size": 0.06},
 ]  # fmt: skip
 
 
@@ -60,7 +64,7 @@ def run(size: float) -> None:
             {
                 "material": {"yield_stress": 100.0},
                 "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final_strain, "steps": 2},
-                "mesh": {"size": size},
+                "mesh": {"size": size, "patch_refinement": False},
             }
         )
 

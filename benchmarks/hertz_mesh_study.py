@@ -33,7 +33,12 @@ def main(meshes):
         scene = scene_from_dict(
             {
                 "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "output_strains": STRAINS},
-                "mesh": {"size": size, "pole_size": pole, "pole_radius": prad},
+                "mesh": {
+                    "size": size,
+                    "pole_size": pole,
+                    "pole_radius": prad,
+                    "patch_refinement": False,
+                },
             }
         )
         t0 = time.perf_counter()

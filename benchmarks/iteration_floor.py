@@ -39,7 +39,7 @@ def make_scene(size: float, plastic: bool, solver: str, force_rtol: float = 0.0)
         {
             "material": material,
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 6},
-            "mesh": {"size": size, "pole_size": size / 4, "degree": 2},
+            "mesh": {"size": size, "pole_size": size / 4, "degree": 2, "patch_refinement": False},
             "solver": {
                 "max_strain_increment": 0.01,
                 "linear_solver": solver,

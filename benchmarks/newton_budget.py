@@ -53,7 +53,8 @@ def scene(size, pole, step, symmetric, force_rtol, final=FINAL, tangent="exact")
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final,
                         "output_strains": [s for s in CHECK if s < final] + [final]},
-            "mesh": {"size": size, "pole_size": pole, "symmetric": symmetric},
+            "mesh": {"size": size, "pole_size": pole, "symmetric": symmetric,
+                     "patch_refinement": False},
             "solver": {"max_strain_increment": step, "force_rtol": force_rtol,
                        "linear_solver": "mumps", "tangent": tangent},
             "output": {"field_interval": 0},
@@ -89,7 +90,7 @@ def coarse(tolerances):
                 {
                     "material": {"yield_stress": 100.0, "poisson": 0.3},
                     "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3},
-                    "mesh": {"size": 0.15, "pole_size": 0.05},
+                    "mesh": {"size": 0.15, "pole_size": 0.05, "patch_refinement": False},
                     "solver": {
                         "max_strain_increment": 0.005,
                         "force_rtol": tol,

@@ -48,7 +48,7 @@ def scene(loading, steps, size, pole, solver):
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
-            "mesh": {"size": size, "pole_size": pole},
+            "mesh": {"size": size, "pole_size": pole, "patch_refinement": False},
             "solver": {"max_strain_increment": FINAL / steps, **solver},
             "output": {"field_interval": 0},
         }

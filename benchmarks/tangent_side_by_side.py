@@ -38,7 +38,7 @@ def scene(tangent: str, final: float):
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final,
                         "steps": round(final / 0.0025)},  # reported every sub-step
-            "mesh": {"size": 0.08, "pole_size": 0.02, "symmetric": True},
+            "mesh": {"size": 0.08, "pole_size": 0.02, "symmetric": True, "patch_refinement": False},
             "solver": {"max_strain_increment": 0.0025, "force_rtol": 1e-4,
                        "linear_solver": "mumps", "tangent": tangent},
             "output": {"field_interval": 0},

@@ -25,9 +25,11 @@ def hertz_run():
     scene = scene_from_dict(
         {
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "output_strains": HERTZ_STRAINS},
-            "mesh": {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1},
+            # the study's mesh: without the patch zone (the Hertz patch is the pole zone)
+            "mesh": {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1,
+                     "patch_refinement": False},
         }
-    )
+    )  # fmt: skip
     outcome, _ = simulate(scene)
     assert outcome.completed, outcome.message
     d = np.array([r.displacement[2] for r in outcome.records[1:]])

@@ -18,6 +18,8 @@ from sphere_triax.scene import scene_from_dict
         ({"size": 0.07, "degree": 1}, "xyz"),
         ({"size": 0.1, "pole_size": 0.02}, "xyz"),
         ({"size": 0.1, "pole_size": 0.01, "degree": 3}, "z"),
+        ({"size": 0.08}, "z"),  # pole and patch zones
+        ({"size": 0.1, "patch_refinement": False}, "xyz"),
     ],
 )
 def test_cells_and_dofs_within_the_stated_error(mesh, walls):

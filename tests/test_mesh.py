@@ -11,6 +11,7 @@ from dolfinx import fem
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
+from sphere_triax.compat import geometry_dofmap
 from sphere_triax.mesh import FACET_TAGS, build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -78,3 +79,46 @@ def test_symmetric_mesh_gives_three_equal_walls():
         spread[symmetric] = ((f.max(axis=1) - f.min(axis=1)) / f.max(axis=1)).max()
     assert spread[True] < 1e-8
     assert spread[False] > 1e-3
+
+
+def _effective_size(scene, axis: int, lo: float, hi: float) -> float:
+    """(5.3 x mean cell volume)^(1/3) of the cells whose vertex centroid lies between lo and
+    hi (mm) from the pole of ``axis``: gmsh puts 5.3 cells in h^3 (estimate.py), so this is
+    the element size the mesher realised there."""
+    octant = build_octant(scene)
+    mesh = octant.mesh
+    n = mesh.topology.index_map(3).size_local
+    corners = mesh.geometry.x[geometry_dofmap(mesh)[:n, :4]]  # the vertices come first
+    volume = np.abs(np.linalg.det(corners[:, 1:] - corners[:, :1])) / 6
+    pole = np.zeros(3)
+    pole[axis] = octant.radius
+    d = np.linalg.norm(corners.mean(axis=1) - pole, axis=1)
+    chosen = (d > lo) & (d < hi)
+    comm = mesh.comm
+    total = comm.allreduce(float(volume[chosen].sum()), op=MPI.SUM)
+    count = comm.allreduce(int(chosen.sum()), op=MPI.SUM)
+    return (5.3 * total / count) ** (1 / 3)
+
+
+def test_patch_zone_covers_each_walls_contact_radius():
+    """The patch zone refines to mesh.patch_size (0.05 mm at size 0.1) out to each wall's
+    contact radius at its largest strain, R0 sqrt(1 - (1 - e)^2): by hand 0.2179 mm at
+    e = 0.1 and 0.1561 mm at e = 0.05. Just inside 0.2179 mm of the x pole the realised
+    element size is within 14 % of 0.05 mm with the zone (0.054 measured) and not without it
+    (0.060, the pole zone's ramp alone); under 1:0.5:0.5 the y wall reaches only e = 0.05,
+    so its zone ends at 0.156 mm and the same shell around its pole stays coarser."""
+    a = 0.5 * math.sqrt(1 - 0.9**2)
+
+    def scene(rates, patch=True):
+        return scene_from_dict(
+            {"loading": {"rates": rates, "final_strain": 0.1, "steps": 10},
+             "mesh": {"size": 0.1, "patch_refinement": patch}}
+        )  # fmt: skip
+
+    assert scene([1.0] * 3).size_zones(0)[-1][:2] == pytest.approx((0.05, a), rel=1e-12)
+    with_zone = _effective_size(scene([1.0] * 3), 0, 0.85 * a, a)
+    without = _effective_size(scene([1.0] * 3, patch=False), 0, 0.85 * a, a)
+    assert with_zone < 1.14 * 0.05 < without
+    mixed = scene([1.0, 0.5, 0.5])
+    x_wall, y_wall = (_effective_size(mixed, axis, 0.85 * a, a) for axis in (0, 1))
+    assert x_wall < 1.14 * 0.05 < y_wall

@@ -8,9 +8,9 @@ machine (2-core x86_64 VM, DOLFINx 0.11, gmsh 4.15.2); the numbers and the comma
 them are in benchmarks/results/estimate.md (``benchmarks/estimate_calibration.py``).
 
 - cells: gmsh puts CELLS_PER_VOLUME cells in h^3 of volume plus CELLS_PER_AREA in h^2 of
-  surface; the pole refinement's size field h(r) (pole_size within pole_radius / 4 of a
-  declared wall's pole, linear back to size at pole_radius) is integrated over the part of
-  the octant within pole_radius of each pole. Within -36 %/+17 % of 16 real meshes.
+  surface; the refinement's size field h(r) around each declared wall's pole (the pole
+  and patch zones of Scene.size_zones) is integrated over the part of the octant it
+  reaches. Within -36 %/+17 % of 16 real meshes (without patch zones).
 - dofs: 3 x nodes, nodes = a_k cells + b_k cells^(2/3) for Lagrange degree k (volume and
   surface nodes); within 2.5 %.
 - memory (all processes together): a base of the Python, DOLFINx and PETSc libraries plus
@@ -100,21 +100,29 @@ def _shell_lens(r: float, radius: float) -> float:
     return math.pi * (24 * radius * r**2 - 12 * r**3) / (12 * radius) / 4
 
 
+def _zone_size(r: float, zones: list[tuple[float, float, float]], size: float) -> float:
+    """The element size at distance r from a pole: the smallest over Scene.size_zones."""
+    out = size
+    for h, d0, d1 in zones:
+        out = min(out, h if r < d0 else h + (size - h) * (r - d0) / (d1 - d0) if r < d1 else size)
+    return out
+
+
 def estimated_cells(scene: Scene) -> float:
     R = scene.particle.radius
-    m = scene.mesh
-    h, hp, rp = m.size, m.resolved_pole_size(), min(m.resolved_pole_radius(), R)
+    h = scene.mesh.size
     volume = math.pi / 6 * R**3
     area = math.pi * R**2 / 2 + 3 * math.pi * R**2 / 4
     density = volume / h**3
-    if hp < h:
+    for axis in scene.wall_axes():
+        zones = scene.size_zones(axis)
+        if not zones:
+            continue
+        reach = min(max(d1 for _, _, d1 in zones), R)
         n = 2000
-        extra = 0.0
         for k in range(n):  # midpoint rule over the distance from the pole
-            r = (k + 0.5) * rp / n
-            size = hp if r < 0.25 * rp else hp + (h - hp) * (r - 0.25 * rp) / (0.75 * rp)
-            extra += (size**-3 - h**-3) * _shell_lens(r, R) * rp / n
-        density += len(scene.wall_axes()) * extra
+            r = (k + 0.5) * reach / n
+            density += (_zone_size(r, zones, h) ** -3 - h**-3) * _shell_lens(r, R) * reach / n
     return CELLS_PER_VOLUME * density + CELLS_PER_AREA * area / h**2
 
 

@@ -61,36 +61,53 @@ def _classify_surfaces(radius: float) -> dict[str, list[int]]:
     return groups
 
 
-def _pole_refinement(radius: float, scene: Scene, axes: tuple[int, ...]) -> None:
-    """Size field: pole_size within 0.25 pole_radius of the poles on ``axes``, growing
-    linearly to mesh.size at pole_radius."""
-    spec = scene.mesh
-    pole_size = spec.resolved_pole_size()
-    if pole_size >= spec.size:
-        gmsh.option.setNumber("Mesh.MeshSizeMax", spec.size)
-        gmsh.option.setNumber("Mesh.MeshSizeMin", spec.size)
-        return
+def _pole_points(radius: float, axis: int) -> list[int]:
     eps = 1e-6 * radius
-    poles = []
-    for axis in axes:
-        centre = np.zeros(3)
-        centre[axis] = radius
-        poles += [
-            t
-            for _, t in gmsh.model.getEntitiesInBoundingBox(*(centre - eps), *(centre + eps), dim=0)
-        ]
+    centre = np.zeros(3)
+    centre[axis] = radius
+    box = (*(centre - eps), *(centre + eps))
+    return [t for _, t in gmsh.model.getEntitiesInBoundingBox(*box, dim=0)]
+
+
+def _threshold(points: list[int], size_min: float, size: float, d0: float, d1: float) -> int:
+    """gmsh field: size_min within d0 of ``points``, linear back to size at d1."""
     distance = gmsh.model.mesh.field.add("Distance")
-    gmsh.model.mesh.field.setNumbers(distance, "PointsList", poles)
+    gmsh.model.mesh.field.setNumbers(distance, "PointsList", points)
     threshold = gmsh.model.mesh.field.add("Threshold")
     gmsh.model.mesh.field.setNumber(threshold, "InField", distance)
-    gmsh.model.mesh.field.setNumber(threshold, "SizeMin", pole_size)
-    gmsh.model.mesh.field.setNumber(threshold, "SizeMax", spec.size)
-    gmsh.model.mesh.field.setNumber(threshold, "DistMin", 0.25 * spec.resolved_pole_radius())
-    gmsh.model.mesh.field.setNumber(threshold, "DistMax", spec.resolved_pole_radius())
-    gmsh.model.mesh.field.setAsBackgroundMesh(threshold)
+    gmsh.model.mesh.field.setNumber(threshold, "SizeMin", size_min)
+    gmsh.model.mesh.field.setNumber(threshold, "SizeMax", size)
+    gmsh.model.mesh.field.setNumber(threshold, "DistMin", d0)
+    gmsh.model.mesh.field.setNumber(threshold, "DistMax", d1)
+    return threshold
+
+
+def _pole_refinement(radius: float, scene: Scene, axes: tuple[int, ...], zone_axis=None) -> None:
+    """Background size field from Scene.size_zones around the poles on ``axes``: the
+    pole zone (the same for every wall) and each wall's patch zone (that of ``zone_axis``
+    for every pole when given: the symmetric third)."""
+    spec = scene.mesh
+    zones = {a: scene.size_zones(a if zone_axis is None else zone_axis) for a in axes}
+    gmsh.option.setNumber("Mesh.MeshSizeMax", spec.size)
+    if not any(zones.values()):
+        gmsh.option.setNumber("Mesh.MeshSizeMin", spec.size)
+        return
+    fields = []
+    pole_zone = spec.resolved_pole_size() < spec.size
+    if pole_zone:  # one field over all the poles (the meshes of before the patch zone)
+        points = [t for a in axes for t in _pole_points(radius, a)]
+        size_min, d0, d1 = zones[axes[0]][0]
+        fields.append(_threshold(points, size_min, spec.size, d0, d1))
+    for a in axes:
+        for zone in zones[a][1:] if pole_zone else zones[a]:
+            fields.append(_threshold(_pole_points(radius, a), zone[0], spec.size, *zone[1:]))
+    if len(fields) > 1:
+        smallest = gmsh.model.mesh.field.add("Min")
+        gmsh.model.mesh.field.setNumbers(smallest, "FieldsList", fields)
+        fields = [smallest]
+    gmsh.model.mesh.field.setAsBackgroundMesh(fields[0])
     for opt in ("MeshSizeExtendFromBoundary", "MeshSizeFromPoints", "MeshSizeFromCurvature"):
         gmsh.option.setNumber(f"Mesh.{opt}", 0)
-    gmsh.option.setNumber("Mesh.MeshSizeMax", spec.size)
 
 
 def _mesh_free_octant(radius: float, scene: Scene) -> None:
@@ -163,7 +180,9 @@ def _meshed_third(radius: float, scene: Scene):
     affine = np.eye(4)
     affine[:3, :3] = CYCLE
     gmsh.model.mesh.setPeriodic(2, kinds["cut_xy"], kinds["cut_xz"], affine.ravel().tolist())
-    _pole_refinement(radius, scene, (0,))  # the third's pole: all three, by symmetry
+    # the third's pole stands for all three, by symmetry: the zones of the wall that moves most
+    widest = max(scene.wall_axes(), key=scene.largest_wall_strain)
+    _pole_refinement(radius, scene, (0,), zone_axis=widest)
     degree = scene.mesh.degree
     _generate(degree)
 

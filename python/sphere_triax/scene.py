@@ -115,6 +115,17 @@ class Mesh:
     # within 0.25 pole_radius of the pole, growing linearly back to size at 3 size.
     pole_size: float | None = None  # mm; None = size / 4
     pole_radius: float | None = None  # mm; None = 3 size
+    # A second zone over the whole contact patch, on by default: the patch grows to
+    # R0 sqrt(1 - (1 - e)^2) (0.22 mm at strain 0.1), far past the pole zone, and where its
+    # edge crosses elements of the bulk size the three walls of a 1:1:1 scene differ by up
+    # to 1.1 % (0.08 mm) and 1.15 % (0.1 mm) (benchmarks/results/contact_defaults.md).
+    # patch_size out to the largest patch radius of each wall over the loading, growing
+    # back to size over 1.5 size beyond it (size_zones below). Part of the pole
+    # refinement: pole_size = size (a uniform mesh) has neither.
+    patch_refinement: bool = True
+    # mm; None = size / 2, but not below R0 / 10 and not above size: meshes of <= 0.06 mm
+    # put the walls within 1 % without it, so finer than R0 / 10 buys nothing there.
+    patch_size: float | None = None
     quadrature_degree: int | None = None  # None: 2 * degree - 1 (>= 2)
     # Mesh one third of the octant and rotate it twice about (1, 1, 1), so the mesh maps
     # onto itself under x -> y -> z (mesh.py); the pole refinement is then on all three
@@ -126,6 +137,11 @@ class Mesh:
 
     def resolved_pole_radius(self) -> float:
         return 3 * self.size if self.pole_radius is None else self.pole_radius
+
+    def resolved_patch_size(self, radius: float) -> float:
+        if self.patch_size is not None:
+            return self.patch_size
+        return min(self.size, max(self.size / 2, radius / 10))
 
     def resolved_quadrature_degree(self) -> int:
         if self.quadrature_degree is not None:
@@ -222,6 +238,30 @@ class Scene:
         return tuple(
             self.loading.rates[i] * scale if i in self.wall_axes() else 0.0 for i in range(3)
         )
+
+    def largest_wall_strain(self, axis: int) -> float:
+        """The largest inward displacement of wall ``axis`` over the loading / R0."""
+        moves = [self.wall_displacements(t)[axis] for t, _, _ in self.report_times()]
+        return max([0.0, *moves]) / self.particle.radius
+
+    def size_zones(self, axis: int) -> list[tuple[float, float, float]]:
+        """The mesh refinement around the pole of wall ``axis``: (element size, d0, d1)
+        per zone, the size within distance d0 of the pole growing linearly back to
+        mesh.size at d1 (mm); the element size at a point is the smallest over the zones.
+        Empty: no refinement. mesh.py builds the gmsh size field from this, estimate.py
+        integrates it."""
+        m, radius = self.mesh, self.particle.radius
+        if m.resolved_pole_size() >= m.size:
+            return []  # pole_size = size: a uniform mesh, no patch zone either
+        r = m.resolved_pole_radius()
+        zones = [(m.resolved_pole_size(), 0.25 * r, r)]
+        patch = m.resolved_patch_size(radius)
+        if m.patch_refinement and patch < m.size:
+            e = min(self.largest_wall_strain(axis), 1.0)
+            a = radius * math.sqrt(1.0 - (1.0 - e) ** 2)  # the truncated sphere's contact
+            if a > 0:
+                zones.append((patch, a, a + 1.5 * m.size))
+        return zones
 
 
 _SECTIONS = {
@@ -421,6 +461,8 @@ def _validate(scene: Scene) -> None:
         _fail("mesh.pole_size", f"must be in (0, mesh.size], got {me.pole_size}")
     if me.pole_radius is not None and me.pole_radius <= 0:
         _fail("mesh.pole_radius", f"must be > 0, got {me.pole_radius}")
+    if me.patch_size is not None and not 0 < me.patch_size <= me.size:
+        _fail("mesh.patch_size", f"must be in (0, mesh.size], got {me.patch_size}")
     if me.quadrature_degree is not None and not 1 <= me.quadrature_degree <= 12:
         _fail("mesh.quadrature_degree", f"must be in [1, 12], got {me.quadrature_degree}")
     if c.penalty_factor <= 0:
