@@ -394,6 +394,35 @@ class ExtendedSolution:
     onset: dict | None
 
 
+class _PathCache:
+    """The paper law's response and limit along a path, kept for the last few (path, H):
+    fit_extended evaluates them with the same H for every A, b, gamma it tries (and for the
+    numerical Jacobian's columns), and they were most of its time. Read-only arrays, so a
+    caller cannot change what a later one gets."""
+
+    def __init__(self, size: int = 64):
+        self.size, self.entries = size, {}
+
+    def __call__(self, d, walls, R0, H, kappa, consistency):
+        key = (d.shape, d.tobytes(), walls.tobytes(), R0, float(H), kappa, consistency)
+        hit = self.entries.pop(key, None)
+        if hit is None:
+            sol = wall_response(d, walls, R0, H, kappa, consistency=consistency)
+            for a in vars(sol).values():
+                a.setflags(write=False)
+            lim = model_limit(d, walls, R0, H, kappa, consistency, extrapolate=False)
+            if isinstance(lim.get("d"), np.ndarray):
+                lim["d"].setflags(write=False)
+            hit = (sol, lim)
+            if len(self.entries) >= self.size:
+                self.entries.pop(next(iter(self.entries)))  # the oldest
+        self.entries[key] = hit
+        return hit[0], dict(hit[1])
+
+
+_paper_law_on_path = _PathCache()
+
+
 def extended_response(
     d: ArrayLike,
     walls: ArrayLike,
@@ -417,14 +446,13 @@ def extended_response(
     """
     d = np.atleast_2d(np.asarray(d, float))
     walls = np.asarray(walls, bool)
-    sol = wall_response(d, walls, R0, H, kappa, consistency=consistency)
+    sol, lim = _paper_law_on_path(d, walls, R0, H, kappa, consistency)
     V0 = 4.0 * np.pi * R0**3 / 3.0
     r = np.where(walls, R0 - d, np.inf)
     before = np.logical_and.accumulate(sol.valid)
     F = np.where(before[:, None], sol.forces, np.nan)
     J = np.where(before, truncated_sphere_volume(sol.R, r, sol.active, 2) / V0, np.nan)
     phi = np.zeros(len(d))
-    lim = model_limit(d, walls, R0, H, kappa, consistency, extrapolate=False)
     past = ~before
     onset = None
     if walls.all():

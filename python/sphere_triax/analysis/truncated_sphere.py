@@ -511,6 +511,9 @@ def engineering_strain(d: ArrayLike, walls: ArrayLike, R0: float) -> np.ndarray:
     return np.max(np.where(np.broadcast_to(walls, d.shape), d, 0.0), axis=-1) / R0
 
 
+SECTIONS = 64  # model_limit's multisection: samples per round
+
+
 def model_limit(
     d: ArrayLike,
     walls: ArrayLike,
@@ -524,7 +527,7 @@ def model_limit(
     """Strain at which the model leaves its range (impingement or no root) along a path.
 
     ``d`` (steps, 3), ``walls`` as in :func:`wall_response`; the path is linear between
-    steps and the first crossing is located by bisection (to 1e-12 of a step).  If the model
+    steps and the first crossing is located by multisection (to 1e-12 of a step).  If the model
     stays valid over the whole path and ``extrapolate``, the path is continued proportionally,
     d = s R0 d_last / max(d_last), up to s = 0.999.  Returns {"strain", "d" (3,), "reason"
     ("impingement"/"no_solution"), "extrapolated", "searched_to_strain"}: strain None if no
@@ -542,15 +545,15 @@ def model_limit(
         return bool(sol.valid[0]), bool(sol.solved[0])
 
     def bisect(a, b):  # state(a) valid, state(b) invalid; returns the last valid point, reason
+        # Multisection: SECTIONS - 1 points of the bracket per model call (vectorised), the
+        # bracket shrinking SECTIONS-fold per round, so 7 calls reach 1e-12 where halving
+        # took 40 (the fits call this thousands of times: most of their time).
         lo, hi = 0.0, 1.0
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if state(a + mid * (b - a))[0]:
-                lo = mid
-            else:
-                hi = mid
-            if hi - lo < 1e-12:
-                break
+        while hi - lo >= 1e-12:
+            t = lo + (hi - lo) * np.arange(1, SECTIONS) / SECTIONS
+            ok = response(a + t[:, None] * (b - a)).valid
+            k = t.size if ok.all() else int(np.argmin(ok))  # the first invalid sample
+            lo, hi = (t[k - 1] if k > 0 else lo), (t[k] if k < t.size else hi)
         solved = state(a + hi * (b - a))[1]
         return a + lo * (b - a), ("impingement" if solved else "no_solution")
 
