@@ -9,31 +9,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sphere_triax.scene import scene_from_dict
+from conftest import coarse_1_1_1
 from sphere_triax.simulation import simulate
-
-
-def coarse_1_1_1(force_rtol: float):
-    return scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3},
-            "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {
-                "max_strain_increment": 0.005,
-                "force_rtol": force_rtol,
-                "linear_solver": "mumps",
-            },
-            "output": {"field_interval": 0},
-        }
-    )
 
 
 @pytest.fixture(scope="module")
 def runs():
     out = {}
     for tol in (0.0, 1e-4):
-        outcome, _ = simulate(coarse_1_1_1(tol))
+        outcome, _ = simulate(coarse_1_1_1(force_rtol=tol))
         assert outcome.completed
         out[tol] = outcome
     return out

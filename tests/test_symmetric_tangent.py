@@ -12,31 +12,15 @@ import numpy as np
 import pytest
 from dolfinx import fem
 
-from sphere_triax.scene import scene_from_dict
+from conftest import coarse_1_1_1
 from sphere_triax.simulation import simulate
-
-
-def coarse_1_1_1(tangent: str):
-    return scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3},
-            "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {
-                "max_strain_increment": 0.005,
-                "linear_solver": "mumps",
-                "tangent": tangent,
-            },
-            "output": {"field_interval": 0},
-        }
-    )
 
 
 @pytest.fixture(scope="module")
 def runs():
     out = {}
     for tangent in ("exact", "symmetric"):
-        outcome, problem = simulate(coarse_1_1_1(tangent))
+        outcome, problem = simulate(coarse_1_1_1(tangent=tangent))
         assert outcome.completed, outcome.message
         out[tangent] = (outcome, problem)
     return out

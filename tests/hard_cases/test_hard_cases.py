@@ -298,7 +298,7 @@ def test_case11_deep_triaxial_np2_equals_np1(tmp_path):
 
 
 def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
-    """1:1:1 at 0.12 mm with the default pole refinement (0.03 mm) and sub-steps of 0.01:
+    """1:1:1 at 0.12 mm with the default pole zone (0.03 mm) and sub-steps of 0.01:
     the path of those sub-steps reaches a state at strain 0.0725 that no smaller sub-step
     gets past (Newton cycles at 1e-3 N down to the floor of 8 halvings; without
     stepping.INTERVAL_RETRIES the run stopped there, front point h0.12_pole0.03_de0.01).
@@ -311,7 +311,9 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
     import logging
 
     base = dict(rates=[1.0, 1.0, 1.0], final_strain=0.1, steps=2)
-    coarse = scene(mesh={"pole_size": 0.03}, solver={"force_rtol": 0.0}, **base)
+    # the mesh of the front point (without the patch zone, which postdates it)
+    mesh = {"pole_size": 0.03, "patch_refinement": False}
+    coarse = scene(mesh=mesh, solver={"force_rtol": 0.0}, **base)
     with caplog.at_level(logging.INFO):
         outcome, problem = simulate(coarse)
     assert outcome.completed, outcome.message
@@ -321,7 +323,7 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
         {
             "material": {"yield_stress": SY, "poisson": NU},
             "loading": base,
-            "mesh": {"size": 0.12, "pole_size": 0.03},
+            "mesh": {"size": 0.12, **mesh},
             "solver": {"max_strain_increment": 0.005},
         }
     )
