@@ -17,6 +17,7 @@ import time
 
 from mpi4py import MPI
 
+from sphere_triax.estimate import estimated_cells
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -35,11 +36,14 @@ MESHES = [
 def meshes() -> None:
     from dolfinx import fem  # after sphere_triax (which loads dolfinx_solver first)
 
-    print("| walls | size | pole_size | pole_radius | cells | nodes P1 | nodes P2 | nodes P3 |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| walls | size | pole_size | pole_radius | patch zone | cells | nodes P1 | nodes P2 "
+        "| nodes P3 | estimated cells |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for walls in (["x", "y", "z"], ["z"]):
         for spec in MESHES:
-            if walls == ["z"] and "pole_size" not in spec:
+            if walls == ["z"] and spec.get("pole_size") == spec["size"]:
                 continue  # uniform meshes do not depend on the walls
             scene = scene_from_dict(
                 {"loading": {"walls": walls, "rates": [1.0 * (a in walls) for a in "xyz"]},
@@ -53,7 +57,9 @@ def meshes() -> None:
             m = scene.mesh
             print(
                 f"| {''.join(walls)} | {m.size} | {m.resolved_pole_size()} | {m.pole_radius} "
-                f"| {octant.num_cells} | {nodes[0]} | {nodes[1]} | {nodes[2]} |",
+                f"| {len(scene.size_zones(scene.wall_axes()[0])) > 1} "
+                f"| {octant.num_cells} | {nodes[0]} | {nodes[1]} | {nodes[2]} "
+                f"| {estimated_cells(scene):.0f} |",
                 flush=True,
             )
 

@@ -10,7 +10,7 @@ them are in benchmarks/results/estimate.md (``benchmarks/estimate_calibration.py
 - cells: gmsh puts CELLS_PER_VOLUME cells in h^3 of volume plus CELLS_PER_AREA in h^2 of
   surface; the refinement's size field h(r) around each declared wall's pole (the pole
   and patch zones of Scene.size_zones) is integrated over the part of the octant it
-  reaches. Within -36 %/+17 % of 16 real meshes (without patch zones).
+  reaches. Within -36 %/+17 % of 16 real meshes; 0.97-1.07 of the 8 with patch zones.
 - dofs: 3 x nodes, nodes = a_k cells + b_k cells^(2/3) for Lagrange degree k (volume and
   surface nodes); within 2.5 %.
 - memory (all processes together): a base of the Python, DOLFINx and PETSc libraries plus
