@@ -314,7 +314,7 @@ def proportional_path(rates, s_max, n):
 def test_model_limit_extrapolates_beyond_the_data():
     # 1:1:1, first order, derived by hand (test_fit_independent.triaxial_impingement_strain):
     # R = sqrt(2) r in the cubic -8 R^3 + (18 + 6 h) r R^2 - 6 (1 + h) r^3 - 4 R0^3 = 0 gives
-    # r = R0 (7.5 + 1.5 h - 4 sqrt 2)^(-1/3); model_limit bisects to ~1e-12 of a step.
+    # r = R0 (7.5 + 1.5 h - 4 sqrt 2)^(-1/3); model_limit locates it to ~1e-12 of a step.
     h = H / KAPPA
     s_hand = 1.0 - (7.5 + 1.5 * h - 4 * np.sqrt(2)) ** (-1.0 / 3.0)
     short = proportional_path((1, 1, 1), 0.05, 11)

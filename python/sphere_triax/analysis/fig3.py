@@ -99,7 +99,7 @@ def plot_fig3(
         path = _dense_path(run.d)
         sol = wall_response(path, run.walls, mat.R0, H, mat.kappa, consistency=consistency)
         ok = np.logical_and.accumulate(sol.valid)
-        if lim["d"] is not None:  # end the line at the last valid point of the bisection
+        if lim["d"] is not None:  # end the line at model_limit's last valid point
             path = np.vstack([path[ok], lim["d"]])
             sol = wall_response(path, run.walls, mat.R0, H, mat.kappa, consistency=consistency)
             ok = np.logical_and.accumulate(sol.valid)
