@@ -92,15 +92,14 @@ def _pole_refinement(radius: float, scene: Scene, axes: tuple[int, ...], zone_ax
     if not any(zones.values()):
         gmsh.option.setNumber("Mesh.MeshSizeMin", spec.size)
         return
-    fields = []
-    pole_zone = spec.resolved_pole_size() < spec.size
-    if pole_zone:  # one field over all the poles (the meshes of before the patch zone)
-        points = [t for a in axes for t in _pole_points(radius, a)]
-        size_min, d0, d1 = zones[axes[0]][0]
-        fields.append(_threshold(points, size_min, spec.size, d0, d1))
-    for a in axes:
-        for zone in zones[a][1:] if pole_zone else zones[a]:
-            fields.append(_threshold(_pole_points(radius, a), zone[0], spec.size, *zone[1:]))
+    # the pole zone (zones[a][0], the same for every wall): one field over all the poles,
+    # as before the patch zone, so that the meshes without it stay the same
+    points = [t for a in axes for t in _pole_points(radius, a)]
+    size_min, d0, d1 = zones[axes[0]][0]
+    fields = [_threshold(points, size_min, spec.size, d0, d1)]
+    for a in axes:  # each wall's patch zone
+        for size_min, d0, d1 in zones[a][1:]:
+            fields.append(_threshold(_pole_points(radius, a), size_min, spec.size, d0, d1))
     if len(fields) > 1:
         smallest = gmsh.model.mesh.field.add("Min")
         gmsh.model.mesh.field.setNumbers(smallest, "FieldsList", fields)
