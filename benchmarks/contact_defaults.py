@@ -49,7 +49,8 @@ def scene(size: float, penalty: float = 100.0):
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.15, "steps": 15},
             "mesh": {"size": size, "degree": 2},
             "contact": {"penalty_factor": penalty},
-            "solver": {"max_strain_increment": 0.005},
+            # halving, as the recorded results (the penalty x10 / x100 runs cut back)
+            "solver": {"max_strain_increment": 0.005, "cutback_factor": 0.5},
             "output": {"field_interval": 0},
         }
     )

@@ -55,8 +55,9 @@ def scene(size, pole, step, symmetric, force_rtol, final=FINAL, tangent="exact")
                         "output_strains": [s for s in CHECK if s < final] + [final]},
             "mesh": {"size": size, "pole_size": pole, "symmetric": symmetric,
                      "patch_refinement": False},
+            # cutback_factor 0.5: halving, as the recorded results were measured
             "solver": {"max_strain_increment": step, "force_rtol": force_rtol,
-                       "linear_solver": "mumps", "tangent": tangent},
+                       "linear_solver": "mumps", "tangent": tangent, "cutback_factor": 0.5},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip

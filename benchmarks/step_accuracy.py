@@ -49,7 +49,8 @@ def scene(loading, steps, size, pole, solver):
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
             "mesh": {"size": size, "pole_size": pole, "patch_refinement": False},
-            "solver": {"max_strain_increment": FINAL / steps, **solver},
+            # halving, as the recorded results were measured (cut-backs change the sub-step path)
+            "solver": {"max_strain_increment": FINAL / steps, "cutback_factor": 0.5, **solver},
             "output": {"field_interval": 0},
         }
     )

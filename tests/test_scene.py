@@ -102,6 +102,8 @@ BAD_SCENES = [
     ("[mesh]\npatch_size = 0.1\nsize = 0.05", "mesh.patch_size", "mesh.size"),
     ("[mesh]\npatch_size = -0.01", "mesh.patch_size", "(0, mesh.size]"),
     ("[mesh]\npatch_refinement = 1", "mesh.patch_refinement", "true or false"),
+    ("[solver]\ncutback_factor = 1.0", "solver.cutback_factor", "[0.05, 0.9]"),
+    ("[solver]\ncutback_factor = 0", "solver.cutback_factor", "[0.05, 0.9]"),
     ("[solver]\nlinear_solver = 'cholesky'", "solver.linear_solver", "mumps"),
     ("[contact]\npenalty_factor = 0", "contact.penalty_factor", "> 0"),
     ("[material\nyoung = 1", "", "not valid TOML"),

@@ -117,3 +117,42 @@ def test_step_floor_stops_a_crawl():
     assert "floor of 3 halvings" in outcome.message
     assert len(outcome.records) == 1  # only the undeformed state
     assert problem.snes.getConvergedReason() < 0
+
+
+@pytest.mark.parametrize("factor", [0.25, 0.5])
+def test_cutback_tries_the_factor_then_the_floor(caplog, factor):
+    """A failed sub-step is tried again at cutback_factor of itself, clamped to the floor
+    nominal / 2**max_cutbacks, and the floor itself is tried before the interval is done
+    again at half the nominal sub-step. Newton given one iteration fails every attempt, so
+    the attempted strains follow from the rule alone (derived here by hand, one reported
+    step of 0.04, no sub-step converging: at a sub-step of 0.000625 the first one converges
+    in the predictor, so every attempt stays above it)."""
+    import logging
+    import re
+
+    scene = scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0},
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.04,
+                        "steps": 1},
+            "mesh": {"size": 0.15, "pole_size": 0.15},
+            "solver": {"max_newton_iterations": 1, "max_cutbacks": 3,
+                       "cutback_factor": factor, "max_strain_increment": 0.04},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+    with caplog.at_level(logging.INFO):
+        outcome, _ = simulate(scene)
+    assert not outcome.completed
+    tried = [float(s) for s in re.findall(r"strain ([0-9.]+): diverged", caplog.text)]
+    expected = []
+    for nominal in (0.04, 0.02, 0.01):  # the interval, then its two retries at half
+        dt, floor = nominal, nominal / 8
+        while True:
+            expected.append(dt)
+            if dt <= floor * (1 + 1e-9):
+                break
+            dt = max(factor * dt, floor)
+    # factor 0.25: 0.04, 0.01, 0.005 | 0.02, 0.005, 0.0025 | ...; 0.5: four per nominal
+    assert len(expected) == (9 if factor == 0.25 else 12)
+    assert tried == pytest.approx(expected, rel=1e-5)

@@ -183,7 +183,14 @@ class Solver:
     # linear at the (small) rate of the asymmetry instead of quadratic
     # (benchmarks/results/newton_budget.md).
     tangent: str = "exact"
-    max_cutbacks: int = 8  # halvings of a load step before the run stops
+    # The floor of a sub-step: nominal / 2**max_cutbacks; a sub-step that fails there ends
+    # the interval's attempts (stepping.py).
+    max_cutbacks: int = 8
+    # A failed sub-step is tried again at this fraction of itself (never below the floor).
+    # A quarter, as Abaqus/Standard's default: at the onset of stage 4 a halved step fails
+    # again and each failed attempt costs the full max_newton_iterations; 0.5 (halving, the
+    # rule until 2026-12-18) reproduces the runs measured before (benchmarks/results/hard.md).
+    cutback_factor: float = 0.25
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
     # 0.005 differ by ~1 %, benchmarks/results/plastic_convergence.md).
@@ -490,6 +497,8 @@ def _validate(scene: Scene) -> None:
         )
     if s.max_cutbacks < 0:
         _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
+    if not 0.05 <= s.cutback_factor <= 0.9:
+        _fail("solver.cutback_factor", f"must be in [0.05, 0.9], got {s.cutback_factor}")
     if o.field_interval < 0:
         _fail("output.field_interval", f"must be >= 0, got {o.field_interval}")
     if o.checkpoint_interval < 0:

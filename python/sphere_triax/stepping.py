@@ -4,11 +4,12 @@ The run must land exactly on the reported strains, survive hard steps and never 
 failed one. Each reported interval is split into equal sub-steps no larger than
 ``solver.max_strain_increment`` (so a run at half the increment refines every sub-step of
 the other exactly, which Richardson extrapolation needs). Each attempt starts from a
-checkpoint of the whole problem state; a diverged Newton solve restores it and halves the
-sub-step. After a converged sub-step the step doubles back towards the nominal one unless
-Newton needed more than half its iterations, so one hard sub-step does not slow the rest of
-the run. A sub-step below ``nominal / 2**max_cutbacks`` (the floor) stops the run cleanly,
-with every converged step kept: no crawl.
+checkpoint of the whole problem state; a diverged Newton solve restores it and tries again
+at ``solver.cutback_factor`` of the sub-step (a quarter by default). After a converged
+sub-step the step doubles back towards the nominal one unless Newton needed more than half
+its iterations, so one hard sub-step does not slow the rest of the run. A sub-step that
+fails at ``nominal / 2**max_cutbacks`` (the floor) stops the run cleanly, with every
+converged step kept: no crawl.
 """
 
 from __future__ import annotations
@@ -174,6 +175,7 @@ def run_loading(
     t, dt, previous = loading.time, loading.dt, loading.previous
     dt_max = coarsen * scene.solver.max_strain_increment * scene.time_scale()
     max_cutbacks = scene.solver.max_cutbacks
+    cut = scene.solver.cutback_factor
     hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
 
     def state_now(k, started=True):
@@ -254,7 +256,8 @@ def run_loading(
                 result.iterations,
                 cutbacks,
             )
-            at_floor = 0.5 * dt_try < floor * (1 - 1e-9)
+            # the floor is tried before the interval gives up (a quarter can step past it)
+            at_floor = dt_try <= floor * (1 + 1e-9)
             if at_floor and retries > 0:
                 retries -= 1
                 nominal, floor = 0.5 * nominal, 0.5 * floor
@@ -290,7 +293,7 @@ def run_loading(
                     )
                 )
                 return outcome
-            dt = 0.5 * dt_try
+            dt = max(cut * dt_try, floor)
         outcome.records.append(measure(problem, zones, k, its_total, substeps, cutbacks, t0))
         its_total = substeps = cutbacks = 0
         outcome.state = state_now(k + 1, started=False)
