@@ -23,7 +23,7 @@ from conftest import VENV_BIN, mpirun, ours
 from sphere_triax import cli
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.front import RunResult, build_front, pareto_mask, plot_front, reference_for
-from sphere_triax.sweep import load_sweep, point_name, select
+from sphere_triax.sweep import KEPT, load_sweep, point_name, select
 
 serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own processes")
 
@@ -149,6 +149,53 @@ def test_parts_and_rerun_skip_finished_runs(sweep_dir, capsys):
     assert "sweep: 0 runs made, 4 done earlier" in stdout and "warm-up" not in stdout
     assert _mtimes(out) == whole["mtimes"]
     assert json.loads((out / "front.json").read_text())["rows"]  # rewritten, still whole
+
+
+@serial_only
+def test_the_kept_runs_rebuild_the_front_without_the_run_folders(sweep_dir, tmp_path, capsys):
+    """--results keeps each finished run's small files (sweep.KEPT), byte for byte, in
+    RESULTS/runs/POINT/LOADING; a sweep into a new, empty DIR with (a copy of) that RESULTS
+    runs nothing and writes the same table and rows: the committed results are enough to go
+    on from. A run whose kept scene differs is run again."""
+    import shutil
+
+    out, results = sweep_dir["out"], sweep_dir["results"]
+    for point in POINTS:
+        for loading in LOADINGS.values():
+            run, copy = out / "runs" / point / loading, results / "runs" / point / loading
+            names = sorted(p.name for p in copy.iterdir())
+            assert names == sorted(n for n in KEPT if (run / n).exists()), names
+            assert {"scene.toml", "run.json", "sweep.json", "curves.csv"} <= set(names)
+            for n in names:
+                assert (copy / n).read_bytes() == (run / n).read_bytes(), (point, loading, n)
+    assert not list(results.glob("runs/*/.*")), "a temporary folder was left"
+    kept = tmp_path / "results"
+    shutil.copytree(results, kept)
+    new = tmp_path / "new_out"
+    code, stdout, _ = _main(capsys, sweep_dir["root"] / "tiny.toml", "--out", new,
+                            "--results", kept, "-q")  # fmt: skip
+    assert code == 0, stdout
+    assert "sweep: 0 runs made, 4 done earlier" in stdout and "warm-up" not in stdout
+    assert not (new / "runs").exists()  # nothing ran into the new DIR
+    before = json.loads((out / "front.json").read_text())
+    after = json.loads((new / "front.json").read_text())
+    assert after["references"] == before["references"]
+
+    def same(rows):  # the model's wall time is its own evaluation's, timed anew
+        return [{k: v for k, v in r.items() if r["kind"] == "fe" or k != "wall_s"} for r in rows]
+
+    assert same(after["rows"]) == same(before["rows"])
+    for loading in LOADINGS:
+        md_new = _md_rows((new / "front.md").read_text(), loading)
+        md_old = _md_rows((out / "front.md").read_text(), loading)
+        assert all(md_new[p] == md_old[p] for p in POINTS), loading
+    # a kept run of another scene is not that run: the sweep would run it again
+    scene = kept / "runs" / "fine" / "uniaxial" / "scene.toml"
+    scene.write_text(scene.read_text().replace("yield_stress = 100.0", "yield_stress = 150.0"))
+    code, stdout, _ = _main(capsys, sweep_dir["root"] / "tiny.toml", "--out", new,
+                            "--results", kept, "--dry-run")  # fmt: skip
+    assert code == 0
+    assert "fine/uniaxial: to run" in stdout and "de0.01/uniaxial: done" in stdout
 
 
 @serial_only

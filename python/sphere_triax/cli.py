@@ -393,7 +393,7 @@ def _sweep(args, comm) -> int:
     if args.dry_run:
         todo = 0.0
         for r in runs:
-            done = is_done(args.out, r)
+            done = is_done(args.out, r, args.results)
             seconds = _estimated_seconds(r.scene)
             todo += 0.0 if done else seconds
             print(
@@ -403,7 +403,12 @@ def _sweep(args, comm) -> int:
         print(f"{len(runs)} runs selected; ~{todo / 3600:.2f} h estimated for those to run")
         return 0
     progress = run_sweep(
-        args.out, runs, args.np, echo=lambda s: print(s, flush=True), warm_up=not args.no_warm_up
+        args.out,
+        runs,
+        args.np,
+        echo=lambda s: print(s, flush=True),
+        warm_up=not args.no_warm_up,
+        kept=args.results,
     )
     command = "sphere-triax " + shlex.join(args.argv)
     front, text = write_front(sweep, args.out, command, args.results)

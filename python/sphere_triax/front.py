@@ -2,7 +2,9 @@
 reference, its cost, the Pareto set, a markdown table, a JSON file and a log-log plot.
 
 It reads the run folders only (curves.csv, run.json, sweep.json), so a sweep run in parts
-gets one table; no DOLFINx (numpy, the analytic model, matplotlib's Agg canvas).
+gets one table; a run missing from DIR is read from the copy kept in RESULTS/runs
+(sweep.keep_run), so the committed results rebuild the front. No DOLFINx (numpy, the
+analytic model, matplotlib's Agg canvas).
 
 Reference, per loading. The anchor is the finest point: the most estimated dofs (mesh
 size, pole size and degree together), then the highest quadrature degree, then the smallest
@@ -47,7 +49,7 @@ import numpy as np
 
 from sphere_triax.files import atomic_savefig, atomic_write_text, umask_mode
 from sphere_triax.scene import Scene
-from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, run_state
+from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, finished_root, keep_run, run_state
 
 OUTPUTS = ("front.md", "front.json", "front.png")
 STATUS_MISSING = "not run"
@@ -93,11 +95,12 @@ def at_strains(columns: dict[str, np.ndarray], strains, names) -> np.ndarray:
     return out
 
 
-def read_result(out: Path, run: SweepRun, strains) -> RunResult:
-    cost = run_state(out, run)
+def read_result(out: Path, run: SweepRun, strains, kept: Path | None = None) -> RunResult:
+    root = finished_root((out, kept), run)
+    cost = None if root is None else run_state(root, run)
     if cost is None:
         return RunResult(run, None)
-    cols = read_csv_columns(Path(out) / run.folder / "curves.csv")
+    cols = read_csv_columns(root / run.folder / "curves.csv")
     forces = at_strains(cols, strains, ("F_x", "F_y", "F_z"))
     est = None
     if run.scene.solver.richardson:
@@ -479,18 +482,23 @@ class HardnessFitSummary:
     how: str
 
 
-def fit_hardness(sweep: Sweep, out: Path) -> HardnessFitSummary | None:
+def fit_hardness(sweep: Sweep, out: Path, kept: Path | None = None) -> HardnessFitSummary | None:
     """H of the base material over the [fit] runs (the study's fit, analysis/table1.py),
     with its table1.md/json written into DIR/fit/table1/; None without [fit]."""
     if not sweep.fit_runs:
         return None
-    done = [r for r in sweep.fit_runs if (c := run_state(out, r)) and c["status"] == "completed"]
+    roots = {r.name: finished_root((out, kept), r) for r in sweep.fit_runs}
+    done = [
+        r for r in sweep.fit_runs
+        if roots[r.name] is not None and run_state(roots[r.name], r)["status"] == "completed"
+    ]  # fmt: skip
     if len(done) < len(sweep.fit_runs):
         return HardnessFitSummary(None, f"pending: {len(done)} of 4 fit runs completed")
     from sphere_triax.analysis.table1 import table1, write_table1
 
     try:
-        result = table1([Path(out) / r.folder for r in sweep.fit_runs], fit_variants=False)
+        folders = [roots[r.name] / r.folder for r in sweep.fit_runs]
+        result = table1(folders, fit_variants=False)
     except (ValueError, KeyError) as e:
         return HardnessFitSummary(None, f"the fit failed: {' '.join(str(e).split())}")
     table = result.materials[0]
@@ -516,9 +524,10 @@ class Front:
     series: list[StepSeries] = field(default_factory=list)
 
 
-def build_front(sweep: Sweep, out: Path) -> Front:
-    results = {r.name: read_result(out, r, sweep.strains) for r in sweep.runs}
-    fit = fit_hardness(sweep, out)
+def build_front(sweep: Sweep, out: Path, kept: Path | None = None) -> Front:
+    """The front of every run finished in DIR (``out``) or kept in RESULTS (``kept``)."""
+    results = {r.name: read_result(out, r, sweep.strains, kept) for r in sweep.runs}
+    fit = fit_hardness(sweep, out, kept)
     refs, rows, series = {}, [], []
     for loading in sweep.loadings:
         ref = reference_for(sweep, loading, results)
@@ -802,9 +811,15 @@ def plot_front(front: Front, path: Path | None = None):
 
 
 def write_front(sweep: Sweep, out: Path, command: str, results: Path | None = None):
-    """front.md, front.json and front.png in ``out`` (and copied to ``results``)."""
+    """front.md, front.json and front.png in ``out`` (and copied to ``results``, which
+    also keeps every run finished in ``out``: sweep.keep_run)."""
     out = Path(out)
-    front = build_front(sweep, out)
+    kept = None
+    if results is not None:
+        kept = Path(results)
+        for run in [*sweep.runs, *sweep.fit_runs]:
+            keep_run(out, kept, run)
+    front = build_front(sweep, out, kept)
     meta = provenance(front)
     text = markdown(front, command, meta)
     atomic_write_text(out / "front.md", text)

@@ -31,6 +31,12 @@ run it made, the time split, peak memory) and ``sweep.log``. One process per run
 run its own peak memory and keeps a crash from ending the sweep. A run whose folder holds a
 completed run.json of the same resolved scene and its sweep.json is skipped, so a sweep is
 resumed by running the same command, and can be run in parts (``--part k/n``, ``--only``).
+
+With ``--results RESULTS`` each finished run's small files (:data:`KEPT`: the scene, the
+status, the cost and the curves, a few kB) are also kept in RESULTS/runs/POINT/LOADING/,
+the folder that is committed, and a run kept there counts as done: the sweep goes on from
+its committed results on another machine, or after DIR is lost (the front's run folders of
+2026-12-13 to -18 were, with the worktree that held them).
 This module never imports DOLFINx outside the worker.
 """
 
@@ -61,6 +67,8 @@ from sphere_triax.scene import Scene, SceneError, load_scene, scene_from_dict, s
 
 CHECKED_STRAINS = (0.05, 0.10, 0.15)
 INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
+#: What RESULTS/runs keeps of a finished run: all that the front and the fit read.
+KEPT = ("scene.toml", "run.json", COST, "curves.csv", "stages.json")
 TOP_KEYS = ("sweep", "base", "loadings", "point", "grid", "fit")
 FIT_KEYS = ("point", "strain_step")
 FIT_POINT = "fit"  # the point name of the Table 1 runs (reserved)
@@ -457,9 +465,54 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
     return cost
 
 
-def is_done(out: Path, run: SweepRun) -> bool:
-    cost = run_state(out, run)
-    return cost is not None and cost["status"] == "completed"
+def finished_root(roots, run: SweepRun) -> Path | None:
+    """The first of ``roots`` (DIR, then RESULTS) whose folder of ``run`` holds it finished
+    (completed first: a run that stopped in DIR but completed in RESULTS is the latter)."""
+    found = [(Path(r), run_state(r, run)) for r in roots if r is not None]
+    found = [(r, c) for r, c in found if c is not None]
+    for root, cost in found:
+        if cost["status"] == "completed":
+            return root
+    return found[0][0] if found else None
+
+
+def is_done(out: Path, run: SweepRun, kept: Path | None = None) -> bool:
+    """Completed in DIR, or kept completed in RESULTS (``kept``)."""
+    root = finished_root((out, kept), run)
+    return root is not None and run_state(root, run)["status"] == "completed"
+
+
+def keep_run(out: Path, kept: Path, run: SweepRun) -> bool:
+    """Copy the :data:`KEPT` files of a finished run from DIR to RESULTS, as a whole: into a
+    temporary folder beside the target, then renamed into place (a half-copied folder never
+    looks like a kept run). False if DIR holds no finished run of it."""
+    if run_state(out, run) is None:
+        return False
+    source, target = Path(out) / run.folder, Path(kept) / run.folder
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
+    old = None
+    try:
+        for name in KEPT:
+            if (source / name).exists():
+                shutil.copyfile(source / name, tmp / name)
+        os.chmod(tmp, 0o777 & ~_umask())
+        if target.exists():
+            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old."))
+            os.replace(target, old / target.name)
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return True
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def mpirun_command() -> str | None:
@@ -529,18 +582,25 @@ def _warm_up(out: Path, scene: Scene, np: int) -> bool:
 
 
 def run_sweep(
-    out: Path, runs: list[SweepRun], np: int = 1, echo=print, warm_up: bool = True
+    out: Path,
+    runs: list[SweepRun],
+    np: int = 1,
+    echo=print,
+    warm_up: bool = True,
+    kept: Path | None = None,
 ) -> SweepProgress:
     """Run every run not done yet, one process each, one after the other (timings are
     only comparable when nothing else runs); with ``warm_up``, a tiny run of the same
-    forms first for each kind of run (see :func:`warm_up_scene`), untimed."""
+    forms first for each kind of run (see :func:`warm_up_scene`), untimed. With ``kept``
+    (RESULTS), a run kept completed there is done, and each finished run is kept there."""
     progress = SweepProgress()
     warmed: set[str] = set()
     for run in runs:
         folder = Path(out) / run.folder
-        if is_done(out, run):
+        if is_done(out, run, kept):
             progress.skipped.append(run.name)
-            echo(f"{run.name}: completed earlier, skipped")
+            where = "" if is_done(out, run) else f" (kept in {kept})"
+            echo(f"{run.name}: completed earlier{where}, skipped")
             continue
         kind = scene_to_toml(warm_up_scene(run.scene))
         if warm_up and kind not in warmed:
@@ -559,6 +619,8 @@ def run_sweep(
             ).returncode
         cost = run_state(out, run)
         progress.ran.append(run.name)
+        if kept is not None and cost is not None:
+            keep_run(out, kept, run)
         if cost is not None and cost["status"] == "completed":
             echo(
                 f"{run.name}: completed in {cost['wall_s']:.1f} s, "
