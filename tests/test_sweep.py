@@ -681,6 +681,64 @@ def test_a_finished_run_survives_a_new_defaulted_key(tmp_path):
     assert not is_done(tmp_path / "out", run)
 
 
+@pytest.mark.parametrize(
+    ("key", "recorded", "asked"),
+    [("cutback_factor", "0.5", "0.25"), ("patch_refinement", "false", "true")],
+)
+def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, recorded, asked):
+    """A key whose default changed what a run does (scene.RECORDED_BEFORE): a recorded scene
+    without it was run with the old rule, so it is a finished run of a scene naming the old
+    value and not of one asking for the new default (which a plain parse would say)."""
+    from sphere_triax.scene import scene_to_toml
+    from sphere_triax.sweep import is_done
+
+    section = "solver" if key == "cutback_factor" else "mesh"
+    for value, done in ((recorded, True), (asked, False)):
+        (tmp_path / "s.toml").write_text(
+            GOOD.replace('"mesh.size" = 0.1', f'"mesh.size" = 0.1\n"{section}.{key}" = {value}')
+        )
+        (run,) = load_sweep(tmp_path / "s.toml").runs
+        folder = tmp_path / value / run.folder
+        folder.mkdir(parents=True)
+        text = "\n".join(
+            ln for ln in scene_to_toml(run.scene).splitlines() if not ln.startswith(key)
+        )
+        (folder / "scene.toml").write_text(text)
+        (folder / "run.json").write_text('{"status": "completed"}')
+        (folder / "sweep.json").write_text(json.dumps({"scene": text, "status": "completed"}))
+        assert is_done(tmp_path / value, run) is done, (key, value)
+
+
+def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
+    """keep_run: a run that stopped in DIR leaves the completed copy in RESULTS as it was;
+    a completed one replaces it, as a whole, with no temporary folder left."""
+    from sphere_triax.scene import scene_to_toml
+    from sphere_triax.sweep import is_done, keep_run
+
+    (tmp_path / "s.toml").write_text(GOOD)
+    (run,) = load_sweep(tmp_path / "s.toml").runs
+    text = scene_to_toml(run.scene)
+
+    def write(root, status, curves):
+        folder = root / run.folder
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "scene.toml").write_text(text)
+        (folder / "run.json").write_text(json.dumps({"status": status}))
+        (folder / "sweep.json").write_text(json.dumps({"scene": text, "status": status}))
+        (folder / "curves.csv").write_text(curves)
+
+    out, kept = tmp_path / "out", tmp_path / "kept"
+    write(kept, "completed", "kept\n")
+    write(out, "stopped", "stopped\n")
+    assert not keep_run(out, kept, run)
+    assert (kept / run.folder / "curves.csv").read_text() == "kept\n"
+    assert is_done(out, run, kept) and not is_done(out, run)
+    write(out, "completed", "new\n")
+    assert keep_run(out, kept, run)
+    assert (kept / run.folder / "curves.csv").read_text() == "new\n"
+    assert not [p.name for p in (kept / run.folder).parent.iterdir() if p.name.startswith(".")]
+
+
 def test_the_real_front_file_loads():
     """benchmarks/front.toml: both loadings to 0.15, at least four mesh levels, the axes of
     issue 8, and a reference pair whose sub-steps nest exactly (ratio 2 in each interval)."""

@@ -59,6 +59,7 @@ from sphere_triax.scene import (
     Scene,
     SceneError,
     check_petsc_option_name,
+    load_recorded_scene,
     load_scene,
     scene_from_dict,
 )
@@ -300,7 +301,7 @@ def folder_state(folder: Path, scene: Scene) -> str:
     if status != "completed":
         return "unfinished"
     try:
-        same = load_scene(folder / "scene.toml") == scene
+        same = load_recorded_scene(folder / "scene.toml") == scene
     except SceneError:
         return "unfinished"
     return "done" if same else "other"

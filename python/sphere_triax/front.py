@@ -62,6 +62,7 @@ class RunResult:
     cost: dict[str, Any] | None  # sweep.json of a finished run, else None
     forces: np.ndarray | None = None  # (strains, 3) F at the checked strains (nan: missing)
     estimates: np.ndarray | None = None  # (strains, 3) F_est of a Richardson run
+    root: Path | None = None  # where its folder was read: DIR, or RESULTS (a kept run)
 
     @property
     def status(self) -> str:
@@ -105,7 +106,7 @@ def read_result(out: Path, run: SweepRun, strains, kept: Path | None = None) -> 
     est = None
     if run.scene.solver.richardson:
         est = at_strains(cols, strains, ("F_x_est", "F_y_est", "F_z_est"))
-    return RunResult(run, cost, forces, est)
+    return RunResult(run, cost, forces, est, root)
 
 
 # ---------------------------------------------------------------------------- reference
@@ -583,7 +584,8 @@ def provenance(front: Front) -> dict[str, Any]:
     for res in front.runs.values():
         if res.cost:
             try:
-                meta = json.loads((front.out / res.run.folder / "run.json").read_text())
+                root = res.root if res.root is not None else front.out
+                meta = json.loads((root / res.run.folder / "run.json").read_text())
                 shas.add(str(meta.get("git_sha", "unknown"))[:12])
             except (OSError, ValueError):
                 shas.add("unknown")

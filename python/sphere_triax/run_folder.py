@@ -214,7 +214,7 @@ def _resume_mode(folder: Path, scene, scene_file) -> str:
     line that says why it cannot be resumed."""
     from sphere_triax.scene import (  # noqa: PLC0415
         SceneError,
-        load_scene,
+        load_recorded_scene,
         scene_to_dict,
         scene_to_toml,
     )
@@ -224,7 +224,7 @@ def _resume_mode(folder: Path, scene, scene_file) -> str:
     if not resolved.is_file():
         raise RunFolderError(f"{where}: no scene.toml there (not a run of this tool)")
     try:
-        theirs = load_scene(resolved)
+        theirs = load_recorded_scene(resolved)
     except SceneError as e:
         raise RunFolderError(f"{where}: {e}") from None
     if scene is not None and theirs != scene:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -189,7 +190,8 @@ class Solver:
     # A failed sub-step is tried again at this fraction of itself (never below the floor).
     # A quarter, as Abaqus/Standard's default: at the onset of stage 4 a halved step fails
     # again and each failed attempt costs the full max_newton_iterations; 0.5 (halving, the
-    # rule until 2026-12-18) reproduces the runs measured before (benchmarks/results/hard.md).
+    # rule until 2026-12-18) reproduces the runs measured before (benchmarks/results/hard.md),
+    # up to one more try at the floor after a sub-step clipped at the interval's end.
     cutback_factor: float = 0.25
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
@@ -562,6 +564,38 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
 def load_scene(path: str | Path) -> Scene:
     """Read a scene file; every failure is a one-line SceneError."""
     return scene_from_dict(read_toml(path, "scene file", SceneError))
+
+
+#: Keys added after runs had been recorded, whose default changed what a run does. The tool
+#: writes a run's resolved scene with every key, so a recorded scene without one of these
+#: was run with the value here (the rule before the key existed), not with the default.
+RECORDED_BEFORE = {
+    ("mesh", "patch_refinement"): False,  # the patch zone, 2026-12-18 (session 9)
+    ("solver", "cutback_factor"): 0.5,  # halving, until 2026-12-18 (session 10)
+}
+
+
+def _as_recorded(data: dict) -> Scene:
+    for (section, key), value in RECORDED_BEFORE.items():
+        table = data.setdefault(section, {})
+        if isinstance(table, dict):
+            table.setdefault(key, value)
+    return scene_from_dict(data)
+
+
+def load_recorded_scene(path: str | Path) -> Scene:
+    """A run folder's resolved scene.toml as the run made it (:data:`RECORDED_BEFORE`):
+    what a skip or resume compares against the scene asked for."""
+    return _as_recorded(read_toml(path, "scene file", SceneError))
+
+
+def recorded_scene_from_text(text: str) -> Scene:
+    """:func:`load_recorded_scene` of TOML text (a sweep.json's scene)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"recorded scene: not valid TOML ({e})") from None
+    return _as_recorded(data)
 
 
 def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:

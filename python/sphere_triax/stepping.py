@@ -8,8 +8,9 @@ checkpoint of the whole problem state; a diverged Newton solve restores it and t
 at ``solver.cutback_factor`` of the sub-step (a quarter by default). After a converged
 sub-step the step doubles back towards the nominal one unless Newton needed more than half
 its iterations, so one hard sub-step does not slow the rest of the run. A sub-step that
-fails at ``nominal / 2**max_cutbacks`` (the floor) stops the run cleanly, with every
-converged step kept: no crawl.
+fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported interval done again at
+half the nominal sub-step (:data:`INTERVAL_RETRIES` times), then stops the run cleanly, with
+every converged step kept: no crawl.
 """
 
 from __future__ import annotations
@@ -256,8 +257,10 @@ def run_loading(
                 result.iterations,
                 cutbacks,
             )
-            # the floor is tried before the interval gives up (a quarter can step past it)
-            at_floor = dt_try <= floor * (1 + 1e-9)
+            # the floor is tried before the interval gives up (a quarter can step past it);
+            # min: a sub-step at the floor stretched over a sliver before the target
+            # (dt_try > dt) is at the floor too, else it would be tried again and again
+            at_floor = min(dt, dt_try) <= floor * (1 + 1e-9)
             if at_floor and retries > 0:
                 retries -= 1
                 nominal, floor = 0.5 * nominal, 0.5 * floor

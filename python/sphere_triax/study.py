@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
-from sphere_triax.scene import Scene, load_scene, scene_from_dict
+from sphere_triax.scene import Scene, load_recorded_scene, scene_from_dict
 
 MATERIALS = ((100.0, 0.3), (100.0, 0.4), (200.0, 0.3), (200.0, 0.4))  # (sy MPa, nu)
 LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
@@ -214,6 +214,6 @@ def is_done(run_dir: Path, scene: Scene) -> bool:
     """A completed run of the same scene (resume after a crash runs only what is missing)."""
     try:
         status = json.loads((run_dir / "run.json").read_text())["status"]
-        return status == "completed" and load_scene(run_dir / "scene.toml") == scene
+        return status == "completed" and load_recorded_scene(run_dir / "scene.toml") == scene
     except (OSError, ValueError, KeyError):
         return False

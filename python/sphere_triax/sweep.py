@@ -57,13 +57,20 @@ import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sphere_triax.files import atomic_write_text, read_toml
-from sphere_triax.scene import Scene, SceneError, load_scene, scene_from_dict, scene_to_toml
+from sphere_triax.files import atomic_write_text, read_toml, umask_mode
+from sphere_triax.scene import (
+    Scene,
+    SceneError,
+    load_recorded_scene,
+    load_scene,
+    recorded_scene_from_text,
+    scene_from_dict,
+    scene_to_toml,
+)
 
 CHECKED_STRAINS = (0.05, 0.10, 0.15)
 INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
@@ -453,10 +460,11 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
         status = json.loads((folder / "run.json").read_text())["status"]
         cost = json.loads((folder / COST).read_text())
         # Compared as parsed scenes, not as text: a key added later with a default that
-        # keeps the old behaviour must not invalidate the finished runs.
-        if load_scene(folder / "scene.toml") != run.scene:
+        # keeps the old behaviour must not invalidate the finished runs (and one whose
+        # default changed it is read as the run made it: scene.RECORDED_BEFORE).
+        if load_recorded_scene(folder / "scene.toml") != run.scene:
             return None
-        if scene_from_dict(tomllib.loads(cost["scene"])) != run.scene:
+        if recorded_scene_from_text(cost["scene"]) != run.scene:
             return None
         if cost.get("status") != status:
             return None
@@ -484,35 +492,42 @@ def is_done(out: Path, run: SweepRun, kept: Path | None = None) -> bool:
 
 def keep_run(out: Path, kept: Path, run: SweepRun) -> bool:
     """Copy the :data:`KEPT` files of a finished run from DIR to RESULTS, as a whole: into a
-    temporary folder beside the target, then renamed into place (a half-copied folder never
-    looks like a kept run). False if DIR holds no finished run of it."""
-    if run_state(out, run) is None:
+    temporary folder beside the target (``.NAME.*.keep``, ignored by git), then renamed into
+    place, so a half-copied folder never looks like a kept run. A completed kept run is
+    replaced only by a completed one (a run that stopped in DIR must not overwrite it).
+    False if nothing was kept."""
+    cost = run_state(out, run)
+    if cost is None:
+        return False
+    mine = run_state(kept, run)
+    if mine is not None and mine["status"] == "completed" and cost["status"] != "completed":
         return False
     source, target = Path(out) / run.folder, Path(kept) / run.folder
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
-    old = None
+
+    def scratch() -> Path:
+        return Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".keep"))
+
+    tmp, aside = scratch(), None
     try:
         for name in KEPT:
             if (source / name).exists():
                 shutil.copyfile(source / name, tmp / name)
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, umask_mode(0o777))
         if target.exists():
-            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old."))
-            os.replace(target, old / target.name)
-        os.replace(tmp, target)
+            aside = scratch()
+            os.replace(target, aside / target.name)
+        try:
+            os.replace(tmp, target)
+        except BaseException:
+            if aside is not None:  # put the kept run back before anything is deleted
+                os.replace(aside / target.name, target)
+            raise
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        if aside is not None:
+            shutil.rmtree(aside, ignore_errors=True)
     return True
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def mpirun_command() -> str | None:

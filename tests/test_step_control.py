@@ -1,0 +1,149 @@
+"""The step control of stepping.run_loading on a stand-in problem (no finite elements):
+Newton 'converges' exactly when a rule of the test says so, so the sub-steps the control
+tries can be derived by hand and every path checked to end.
+
+The stand-in holds only a time; run_loading needs nothing else from it for the control
+(the state it records is the stand-in's constant read-outs)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from sphere_triax.scene import scene_from_dict
+from sphere_triax.solver import StepResult
+from sphere_triax.stepping import INTERVAL_RETRIES, run_loading
+
+MAX_SOLVES = 500  # a control that loops fails the test here instead of hanging
+
+
+class StandIn:
+    """What run_loading calls on a ParticleProblem; ``converges(strain_from, strain_to)``
+    decides each Newton solve."""
+
+    history = None  # no plastic zones to measure
+
+    def __init__(self, scene, converges):
+        self.scene, self.comm, self.converges = scene, MPI.COMM_SELF, converges
+        self.time = self.committed = 0.0
+        self.tried: list[tuple[float, float]] = []  # (strain from, strain to) of each solve
+
+    def strain(self, t):
+        return self.scene.loading.strain_at(t / self.scene.time_scale())
+
+    def set_time(self, t):
+        self.time = t
+
+    def checkpoint(self):
+        return self.committed
+
+    def restore(self, state):
+        self.time = self.committed = state
+
+    def predict(self, state, previous, t):
+        pass
+
+    def solve(self):
+        a, b = self.strain(self.committed), self.strain(self.time)
+        self.tried.append((a, b))
+        if len(self.tried) > MAX_SOLVES:
+            raise RuntimeError(f"{MAX_SOLVES} Newton solves: the step control does not end")
+        ok = self.converges(a, b)
+        return StepResult(ok, 3 if ok else 25, 2 if ok else -5, [1.0])
+
+    def commit(self):
+        self.committed = self.time
+
+    # read-outs of a record
+    def wall_forces(self):
+        return np.zeros(3)
+
+    def wall_displacements(self, t):
+        return np.zeros(3)
+
+    def free_surface_radius(self):
+        return 0.5, 0.0
+
+    def volume_ratio(self):
+        return 1.0
+
+    def max_penetration(self):
+        return 0.0
+
+    def mean_penetration(self, force):
+        return 0.0
+
+    def free_surface_fraction(self):
+        return 1.0
+
+    def contact_areas(self):
+        return np.zeros(3)
+
+
+def scene(final=0.1, steps=1, increment=0.1, max_cutbacks=3, factor=0.25):
+    return scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0},
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": final,
+                        "steps": steps},
+            "solver": {"max_strain_increment": increment, "max_cutbacks": max_cutbacks,
+                       "cutback_factor": factor},
+        }
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("factor", [0.25, 0.35, 0.5, 0.6, 0.7, 0.9])
+def test_every_factor_ends_past_a_barrier(factor):
+    """Newton fails for sub-steps over 0.0125 once the strain passes 0.03 (a stiffening the
+    nominal 0.1 cannot cross; the floor is 0.1 / 8 = 0.0125, so the floor itself converges).
+    Whatever the factor, the run completes, no sub-step is below the floor (halved by a
+    retry of the interval), and no solve is repeated from the same state with the same
+    sub-step but by such a retry.
+    Factors 0.35-0.9 once retried a sub-step at the floor stretched over a sliver before the
+    target for ever (MAX_SOLVES catches that)."""
+    problem = StandIn(
+        scene(factor=factor), lambda a, b: b <= 0.03 + 1e-12 or b - a <= 0.0125 + 1e-12
+    )
+    outcome = run_loading(problem)
+    assert outcome.completed, outcome.message
+    assert problem.strain(problem.committed) == pytest.approx(0.1)
+    tried = [(round(a, 12), round(b, 12)) for a, b in problem.tried]
+    repeats = max(tried.count(x) for x in tried)
+    assert repeats <= 1 + INTERVAL_RETRIES, "a sub-step tried again unchanged"
+    # the floor (halved by each retry of the interval) is never undercut, except by the
+    # last sub-step of an interval (its rest)
+    lowest = 0.0125 / 2**INTERVAL_RETRIES
+    for a, b in problem.tried:
+        assert b - a >= lowest * (1 - 1e-9) or math.isclose(b, 0.1), (a, b)
+
+
+@pytest.mark.parametrize("factor", [0.25, 0.5, 0.7])
+def test_a_sliver_failure_at_the_floor_stops_or_retries(factor):
+    """Newton never converges: each reported interval is tried at the nominal sub-step, cut
+    by the factor down to the floor (clamped), the floor tried once, and the interval done
+    again at half the nominal INTERVAL_RETRIES times, then the run stops with the floor's
+    message: the sub-steps derived by hand."""
+    problem = StandIn(scene(final=0.04, increment=0.04, factor=factor), lambda a, b: False)
+    outcome = run_loading(problem)
+    assert not outcome.completed and "floor of 3 halvings" in outcome.message
+    expected = []
+    nominal = 0.04
+    for _ in range(INTERVAL_RETRIES + 1):
+        dt, floor = nominal, nominal / 8
+        while True:
+            expected.append(dt)
+            if dt <= floor * (1 + 1e-9):
+                break
+            dt = max(factor * dt, floor)
+        nominal /= 2
+    assert [b - a for a, b in problem.tried] == pytest.approx(expected, rel=1e-9)
+
+
+def test_no_cutbacks_stops_at_the_first_failure():
+    """max_cutbacks = 0: the floor is the nominal sub-step; one failure ends the run."""
+    problem = StandIn(scene(max_cutbacks=0), lambda a, b: False)
+    outcome = run_loading(problem)
+    assert not outcome.completed and len(problem.tried) == 1
