@@ -1,12 +1,25 @@
 """What one Newton iteration costs against its floor (issue 8, item 6).
 
 The floor of an iteration is one Jacobian assembly, one residual assembly and one linear
-solve from scratch (for MUMPS: analysis, factorisation and solve; for GAMG: set-up and
-GMRES).  Everything else an iteration does is overhead: the line search's extra residual
-evaluations, PETSc and Python bookkeeping.  This script runs a short 1:1:1 scene (sy 100,
-nu 0.3, to strain 0.06 in steps of 0.01), plastic and purely elastic, on the same mesh, and
-then times the floor's three parts at the run's final state in the same process (each the
-best of three), so that the ratio holds even when the machine is not idle.
+solve as the run does it: for MUMPS, a numeric factorisation and the triangular solves of a
+matrix whose pattern has been analysed before (the run analyses once, on its first
+Jacobian; until 2026-12-18 the floor was a solve from scratch, analysis included, which put
+elastic runs below their floor); for GAMG, set-up and GMRES.  Everything else an iteration
+does is overhead: the line search's extra residual evaluations, PETSc and Python
+bookkeeping.  The time per iteration counts every iteration SNES made, those of failed
+(cut-back) sub-steps included, since the run's SNES time includes them (until 2026-12-18 it
+divided by the converged sub-steps' iterations alone, which raised the plastic ratio).
+This script runs a short 1:1:1 scene (sy 100, nu 0.3, to strain 0.06 in steps of 0.01),
+plastic and purely elastic, on the same mesh, and then times the floor's three parts at the
+run's final state in the same process (each the best of three), so that the ratio holds
+even when the machine is not idle.
+
+The profile (second table) splits the run's and the floor's time by PETSc's own log
+events, per Newton iteration: the numeric factorisation (MatLUFactorNum or
+MatCholeskyFactorNum), the symbolic one (analysis; how many times it ran), the triangular
+solves (MatSolve), the Jacobian and residual callbacks (SNESJacobianEval,
+SNESFunctionEval), and what SNESSolve spends outside all of these (line search vector
+work, norms, the monitor): so a ratio above 1 says where it comes from.
 
     .venv/bin/python benchmarks/iteration_floor.py --sizes 0.08 0.05 --solvers mumps gamg
     .venv/bin/mpirun -n 2 .venv/bin/python benchmarks/iteration_floor.py --sizes 0.05
@@ -50,6 +63,57 @@ def make_scene(size: float, plastic: bool, solver: str, force_rtol: float = 0.0)
     )
 
 
+#: PETSc log events of the profile (petsc4py registers a name once; asking again returns it)
+EVENTS = (
+    "SNESSolve", "SNESJacobianEval", "SNESFunctionEval", "SNESLineSearch", "KSPSolve",
+    "PCSetUp", "MatLUFactorSym", "MatLUFactorNum", "MatCholFctrSym", "MatCholFctrNum",
+    "MatSolve",
+)  # fmt: skip
+
+
+def petsc_events() -> dict[str, tuple[int, float]]:
+    """(count, seconds) of each event so far on this rank (PETSc.Log.begin() in main)."""
+    from petsc4py import PETSc  # after sphere_triax.compat (dolfinx_solver first)
+
+    out = {}
+    for name in EVENTS:
+        info = PETSc.Log.Event(name).getPerfInfo()
+        out[name] = (int(info["count"]), float(info["time"]))
+    return out
+
+
+def event_delta(before, after) -> dict[str, tuple[int, float]]:
+    """Counts and the slowest rank's seconds between two snapshots."""
+    comm = MPI.COMM_WORLD
+    return {
+        k: (after[k][0] - before[k][0], comm.allreduce(after[k][1] - before[k][1], op=MPI.MAX))
+        for k in EVENTS
+    }
+
+
+def profile(ev: dict[str, tuple[int, float]], its: int) -> dict[str, float]:
+    """Seconds per iteration by part; the factorisation is LU's or Cholesky's (whichever ran)."""
+    num = ev["MatLUFactorNum"][1] + ev["MatCholFctrNum"][1]
+    sym = ev["MatLUFactorSym"][1] + ev["MatCholFctrSym"][1]
+    n_sym = ev["MatLUFactorSym"][0] + ev["MatCholFctrSym"][0]
+    jac, res, ksp, pc = (ev[k][1] for k in ("SNESJacobianEval", "SNESFunctionEval",
+                                             "KSPSolve", "PCSetUp"))  # fmt: skip
+    total = ev["SNESSolve"][1]
+    return {
+        "total": total / its,
+        "factor_num": num / its,
+        "factor_sym": sym / its,
+        "n_sym": n_sym,
+        "n_num": ev["MatLUFactorNum"][0] + ev["MatCholFctrNum"][0],
+        "matsolve": ev["MatSolve"][1] / its,
+        "pc_other": (pc - num - sym) / its,
+        "ksp_other": (ksp - ev["MatSolve"][1]) / its,
+        "jacobian": jac / its,
+        "residual": res / its,
+        "rest": (total - jac - res - pc - ksp) / its,
+    }
+
+
 def best_of(n: int, fn) -> float:
     times = []
     for _ in range(n):
@@ -86,8 +150,30 @@ def floor_parts(problem) -> dict[str, float]:
         ksp.destroy()
         y.destroy()
 
-    t_solve = best_of(3, solve)
-    return {"jacobian": t_jac, "residual": t_res, "solve": t_solve}
+    before = petsc_events()
+    t_scratch = best_of(3, solve)
+    ev = event_delta(before, petsc_events())
+
+    # As in the run: the symbolic analysis once, then per iteration a new matrix state
+    # (same pattern) refactorised numerically and solved.
+    ksp = PETSc.KSP().create(problem.comm)
+    ksp.setOptionsPrefix(problem.prefix)
+    ksp.setOperators(problem.A)
+    ksp.setFromOptions()
+    y = problem.b.duplicate()
+    ksp.solve(problem.b, y)
+
+    def refactor_and_solve():
+        problem.A.assemble()  # a new state: PCSetUp refactorises, reusing the analysis
+        ksp.solve(problem.b, y)
+
+    t_solve = best_of(3, refactor_and_solve)
+    ksp.destroy()
+    y.destroy()
+    # the profile of a solve from scratch: the mean of the three
+    return {"jacobian": t_jac, "residual": t_res, "solve": t_solve, "scratch": t_scratch}, (
+        profile(ev, 3)
+    )
 
 
 def measure(size: float, plastic: bool, solver: str, force_rtol: float = 0.0) -> dict:
@@ -95,11 +181,15 @@ def measure(size: float, plastic: bool, solver: str, force_rtol: float = 0.0) ->
     comm = MPI.COMM_WORLD
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(comm.bcast(tmp if comm.rank == 0 else None))
+        before = petsc_events()
         outcome, problem = simulate(scene, folder / "run", comm)
+        run_events = event_delta(before, petsc_events())
         its = sum(r.newton_iterations for r in outcome.records)
         steps = sum(r.substeps for r in outcome.records)
         t = {k: comm.allreduce(v, op=MPI.MAX) for k, v in problem.timings.items()}
-        parts = floor_parts(problem)
+        parts, floor_profile = floor_parts(problem)
+        # every iteration of the run, failed sub-steps' included (SNESSolve counts them all)
+        its_all = run_events["SNESJacobianEval"][0]
         row = {
             "size": size,
             "plastic": plastic,
@@ -107,15 +197,19 @@ def measure(size: float, plastic: bool, solver: str, force_rtol: float = 0.0) ->
             "dofs": problem.num_dofs(),
             "iterations": its,
             "substeps": steps,
-            "residual_per_it": problem.evaluations["residual"] / its,
-            "jacobian_per_it": problem.evaluations["jacobian"] / its,
-            "per_it": t["snes"] / its,
-            "assembly_per_it": (t["jacobian"] + t["residual"]) / its,
-            "solve_per_it": (t["snes"] - t["jacobian"] - t["residual"]) / its,
+            "residual_per_it": problem.evaluations["residual"] / its_all,
+            "jacobian_per_it": problem.evaluations["jacobian"] / its_all,
+            # every iteration the SNES made, failed sub-steps' included: the time is theirs too
+            "per_it": t["snes"] / its_all,
+            "assembly_per_it": (t["jacobian"] + t["residual"]) / its_all,
+            "solve_per_it": (t["snes"] - t["jacobian"] - t["residual"]) / its_all,
             "history_per_step": t["history"] / max(steps, 1),
-            "floor": sum(parts.values()),
+            "floor": parts["jacobian"] + parts["residual"] + parts["solve"],
             **{f"floor_{k}": v for k, v in parts.items()},
             "completed": outcome.completed,
+            "iterations_all": its_all,
+            "run_profile": profile(run_events, max(its_all, 1)),
+            "floor_profile": floor_profile,
         }
         comm.barrier()
     return row
@@ -123,14 +217,15 @@ def measure(size: float, plastic: bool, solver: str, force_rtol: float = 0.0) ->
 
 def table(rows: list[dict]) -> str:
     head = (
-        "| mesh mm | law | solver | dofs | Newton its | residuals / it | s / it | floor s "
+        "| mesh mm | law | solver | dofs | Newton its (all) | residuals / it | s / it | floor s "
         "(J + F + solve) | s / it / floor | assembly s / it | solve s / it | history s / step |"
     )
     lines = [head, "|" + "---|" * 12]
     for r in rows:
         lines.append(
             f"| {r['size']:g} | {'plastic' if r['plastic'] else 'elastic'} | {r['solver']} "
-            f"| {r['dofs']} | {r['iterations']} | {r['residual_per_it']:.2f} "
+            f"| {r['dofs']} | {r['iterations']} ({r['iterations_all']}) "
+            f"| {r['residual_per_it']:.2f} "
             f"| {r['per_it']:.3f} | {r['floor']:.3f} ({r['floor_jacobian']:.3f} + "
             f"{r['floor_residual']:.3f} + {r['floor_solve']:.3f}) | {r['per_it'] / r['floor']:.2f} "
             f"| {r['assembly_per_it']:.3f} | {r['solve_per_it']:.3f} "
@@ -148,6 +243,34 @@ def table(rows: list[dict]) -> str:
             )  # fmt: skip
             if e is not None:
                 lines.append(f"| {r['size']:g} | {r['solver']} | {r['per_it'] / e['per_it']:.2f} |")
+    lines.append("")
+    lines.append(
+        "Profile, s per Newton iteration (PETSc log events, slowest rank; run: every "
+        "iteration including failed sub-steps'; floor: the mean of its three solves from "
+        "scratch, with the floor's own Jacobian and residual assemblies):"
+    )
+    lines.append("")
+    lines.append(
+        "| mesh mm | law | solver | what | total | factorisation, numeric | symbolic "
+        "(times run) | triangular solves | rest of PC set-up | rest of KSP | Jacobian "
+        "callback | residual callbacks | rest of SNES |"
+    )
+    lines.append("|" + "---|" * 13)
+    for r in rows:
+        law = "plastic" if r["plastic"] else "elastic"
+        for what, p in (("run", r["run_profile"]), ("floor", r["floor_profile"])):
+            jac = p["jacobian"] if what == "run" else r["floor_jacobian"]
+            res = p["residual"] if what == "run" else r["floor_residual"]
+            total = p["total"] if what == "run" else (
+                p["factor_num"] + p["factor_sym"] + p["matsolve"] + p["pc_other"]
+                + p["ksp_other"] + jac + res
+            )  # fmt: skip
+            lines.append(
+                f"| {r['size']:g} | {law} | {r['solver']} | {what} | {total:.3f} "
+                f"| {p['factor_num']:.3f} | {p['factor_sym']:.3f} ({p['n_sym']}) "
+                f"| {p['matsolve']:.3f} | {p['pc_other']:.3f} | {p['ksp_other']:.3f} "
+                f"| {jac:.3f} | {res:.3f} | {p['rest'] if what == 'run' else 0.0:.3f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -158,6 +281,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="append the table to this file")
     ap.add_argument("--force-rtol", type=float, default=0.0, help="solver.force_rtol")
     args = ap.parse_args()
+    from petsc4py import PETSc  # after sphere_triax.compat (dolfinx_solver first)
+
+    PETSc.Log.begin()
     comm = MPI.COMM_WORLD
     rows = []
     for size in args.sizes:
