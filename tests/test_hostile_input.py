@@ -12,12 +12,14 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import tomllib
 
 import pytest
 from mpi4py import MPI
 
 from conftest import on_every_rank
 from sphere_triax.cli import main
+from sphere_triax.scene import scene_from_dict, scene_to_toml
 from synthetic_runs import write_run
 from test_scene import BAD_SCENES
 
@@ -37,6 +39,9 @@ def _workspace(root):
     write_run(root / "done2", rates=(1.0, 1.0, 0.5))
     shutil.copytree(done, root / "done_copy")
     stopped = write_run(root / "stopped", status="stopped", strains=[0.0, 0.01, 0.02])
+    # a run of this tool records its resolved scene (every key), which --resume compares
+    resolved = scene_to_toml(scene_from_dict(tomllib.loads(STOPPED_SCENE)))
+    (stopped / "scene.toml").write_text(resolved)
     bad_checkpoint = root / "bad_checkpoint"
     shutil.copytree(stopped, bad_checkpoint)
     (bad_checkpoint / "checkpoint.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\x00junk" * 20)
