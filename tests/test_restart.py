@@ -157,7 +157,7 @@ def _csv(folder: Path) -> np.ndarray:
 #: Integer counters of the solver: equal at the same process count; across counts a Newton
 #: solve may end one iteration earlier or later, when its last residual lands within
 #: round-off of the tolerance (the sums of a 2-rank assembly differ by ~1e-13).
-COUNTERS = ("newton_its", "cutbacks")
+COUNTERS = ("newton_its", "cutbacks", "failed_its")
 
 
 def _largest_difference(a: dict, b: dict, across_counts: bool = False) -> float:

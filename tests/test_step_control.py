@@ -142,6 +142,18 @@ def test_a_sliver_failure_at_the_floor_stops_or_retries(factor):
     assert [b - a for a, b in problem.tried] == pytest.approx(expected, rel=1e-9)
 
 
+def test_failed_iterations_are_recorded():
+    """Every failed attempt's Newton iterations (25 each in the stand-in) are in the
+    records' failed_iterations, every converged one's (3) in newton_iterations."""
+    problem = StandIn(scene(factor=0.25), lambda a, b: b <= 0.03 + 1e-12 or b - a <= 0.0125 + 1e-12)
+    outcome = run_loading(problem)
+    assert outcome.completed
+    oks = [problem.converges(a, b) for a, b in problem.tried]
+    assert sum(r.failed_iterations for r in outcome.records) == 25 * oks.count(False) > 0
+    assert sum(r.newton_iterations for r in outcome.records) == 3 * oks.count(True)
+    assert sum(r.cutbacks for r in outcome.records) == oks.count(False)
+
+
 def test_no_cutbacks_stops_at_the_first_failure():
     """max_cutbacks = 0: the floor is the nominal sub-step; one failure ends the run."""
     problem = StandIn(scene(max_cutbacks=0), lambda a, b: False)

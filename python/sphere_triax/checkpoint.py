@@ -42,7 +42,9 @@ from sphere_triax.solver import ParticleProblem, ProblemState
 from sphere_triax.stepping import LoadingState, StepRecord
 
 #: The LoadingState counters stored as attributes (the rest is handled one by one).
-_COUNTERS = ("step", "newton_iterations", "substeps", "cutbacks")
+_COUNTERS = ("step", "newton_iterations", "substeps", "cutbacks", "failed_iterations")
+#: counters added later: a checkpoint written before one existed resumes with this value
+_COUNTER_DEFAULTS = {"failed_iterations": 0}
 _ARRAYS = ("displacement", "force", "force_estimate", "force_error", "contact_area")
 
 
@@ -306,7 +308,7 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         previous = ProblemState(float(attrs["previous_time"]), {"displacement": up})
     dt = float(attrs["dt"])
     loading = LoadingState(
-        **{k: int(attrs[k]) for k in _COUNTERS},
+        **{k: int(attrs[k]) if k in attrs else _COUNTER_DEFAULTS[k] for k in _COUNTERS},
         time=float(attrs["time"]),
         dt=None if np.isnan(dt) else dt,
         started=bool(attrs["started"]),

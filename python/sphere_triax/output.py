@@ -84,7 +84,13 @@ SCHEMA = (
         for a in "xyz"
     ),
     Column("substeps", "-", "load sub-steps since the previous row", csv=False),
-    Column("cutbacks", "-", "halved load steps since the previous row", csv=False),
+    Column("cutbacks", "-", "failed (cut-back) sub-steps since the previous row", csv=False),
+    Column(
+        "failed_its",
+        "-",
+        "Newton iterations of those failed attempts (not in newton_its)",
+        csv=False,
+    ),
     Column("max_penetration", "mm", "largest wall penetration at the surface nodes", csv=False),
     Column("mean_penetration", "mm", "force-weighted mean wall penetration", csv=False),
     Column("wall_time", "s", "elapsed run time at this row", csv=False),
@@ -141,6 +147,7 @@ def records_to_columns(records, radius: float, fastest_axis: int) -> dict[str, n
         "newton_its": np.array([r.newton_iterations for r in records], dtype=np.int64),
         "substeps": np.array([r.substeps for r in records], dtype=np.int64),
         "cutbacks": np.array([r.cutbacks for r in records], dtype=np.int64),
+        "failed_its": np.array([r.failed_iterations for r in records], dtype=np.int64),
         "volume_ratio": np.array([r.volume_ratio for r in records]),
         "max_penetration": np.array([r.max_penetration for r in records]),
         "mean_penetration": np.array([r.mean_penetration for r in records]),

@@ -72,6 +72,9 @@ class StepRecord:
     contact_area: np.ndarray | None = None
     free_radius: float = float("nan")
     free_radius_spread: float = float("nan")
+    #: Newton iterations of the failed (cut-back) attempts since the previous record: the
+    #: work ``newton_iterations`` (converged sub-steps only) leaves out
+    failed_iterations: int = 0
 
 
 @dataclass
@@ -90,6 +93,7 @@ class LoadingState:
     cutbacks: int = 0
     previous: ProblemState | None = None  # the converged state before, for the predictor
     wall_time: float = 0.0  # elapsed run time, s
+    failed_iterations: int = 0  # since the last record (StepRecord.failed_iterations)
 
 
 @dataclass
@@ -108,7 +112,16 @@ class RunOutcome:
     state: LoadingState | None = None
 
 
-def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int, cutbacks: int, t0):
+def measure(
+    problem: ParticleProblem,
+    zones,
+    step: int,
+    its: int,
+    substeps: int,
+    cutbacks: int,
+    t0,
+    failed: int = 0,
+):
     force = problem.wall_forces()
     plastic_fraction, coalesced = zones.measure() if zones else (0.0, {})
     radius, spread = problem.free_surface_radius()
@@ -130,6 +143,7 @@ def measure(problem: ParticleProblem, zones, step: int, its: int, substeps: int,
         contact_area=problem.contact_areas(),
         free_radius=radius,
         free_radius_spread=spread,
+        failed_iterations=failed,
     )
 
 
@@ -181,7 +195,16 @@ def run_loading(
 
     def state_now(k, started=True):
         return LoadingState(
-            k, t, dt, started, its_total, substeps, cutbacks, previous, _time.perf_counter() - t0
+            k,
+            t,
+            dt,
+            started,
+            its_total,
+            substeps,
+            cutbacks,
+            previous,
+            _time.perf_counter() - t0,
+            its_failed,
         )
 
     def interrupted(k, signum):
@@ -202,16 +225,17 @@ def run_loading(
         nominal = interval / (refine * max(1, math.ceil(interval / dt_max - 1e-9)))
         floor = nominal / 2**max_cutbacks
         if k == loading.step and loading.started:
-            its_total, substeps, cutbacks = (
+            its_total, substeps, cutbacks, its_failed = (
                 loading.newton_iterations,
                 loading.substeps,
                 loading.cutbacks,
+                loading.failed_iterations,
             )
         else:
             if k > 1 and segments[k - 1] != segments[k - 2]:
                 previous = None  # the walls reverse: do not extrapolate across the turn
             dt = nominal if dt is None else min(max(dt, floor), nominal)
-            its_total = substeps = cutbacks = 0
+            its_total = substeps = cutbacks = its_failed = 0
         # the interval's start, for a retry at finer sub-steps (INTERVAL_RETRIES)
         start = (problem.checkpoint(), previous, t, its_total, substeps)
         retries = INTERVAL_RETRIES if max_cutbacks > 0 else 0  # 0: the scene wants no halving
@@ -249,6 +273,7 @@ def run_loading(
             if result.interrupted:  # the signal stopped Newton: not a failed step
                 return interrupted(k, result.interrupted)
             cutbacks += 1
+            its_failed += result.iterations
             step_log.info(
                 "step %d strain %.6f: diverged (reason %d) after %d iterations; cutback %d",
                 k,
@@ -267,7 +292,9 @@ def run_loading(
                 state0, previous, t, its_start, substeps_start = start
                 problem.restore(state0)
                 problem.set_time(t)
-                its_total, substeps = its_start, substeps_start  # cut-backs stay counted
+                # cut-backs and failed iterations stay counted; the redone converged work
+                # replaces the first
+                its_total, substeps = its_start, substeps_start
                 dt = nominal
                 step_log.info(
                     "step %d: the floor was reached; the interval again from strain %.6f with "
@@ -297,8 +324,10 @@ def run_loading(
                 )
                 return outcome
             dt = max(cut * dt_try, floor)
-        outcome.records.append(measure(problem, zones, k, its_total, substeps, cutbacks, t0))
-        its_total = substeps = cutbacks = 0
+        outcome.records.append(
+            measure(problem, zones, k, its_total, substeps, cutbacks, t0, its_failed)
+        )
+        its_total = substeps = cutbacks = its_failed = 0
         outcome.state = state_now(k + 1, started=False)
         if on_record:
             on_record(outcome.records[-1], outcome, outcome.state)

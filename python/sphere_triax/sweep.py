@@ -689,6 +689,8 @@ def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any
         "newton_iterations_per_run": its,
         "substeps": sum(r.substeps for o in runs for r in o.records),
         "cutbacks": sum(r.cutbacks for o in runs for r in o.records),
+        # the failed attempts' Newton iterations (newton_iterations counts converged ones)
+        "failed_newton_iterations": sum(r.failed_iterations for o in runs for r in o.records),
         "timings_s": timings,
         "assembly_s": assembly,
         "linear_solve_s": timings["snes"] - assembly,

@@ -46,30 +46,35 @@ def arrays(outcome):
     )
 
 
-#: Newton iterations and load sub-steps each case took on 2026-12-13 (DOLFINx 0.11, these
-#: tests, totals over the run); a case may cost 25 % more, so that a Newton or
+#: Newton iterations (of the converged sub-steps) and load sub-steps each case took on
+#: 2026-12-13, and the Newton iterations of its failed attempts on 2026-12-18 with the
+#: cut-back of a quarter (DOLFINx 0.11, these tests, totals over the run; with halving,
+#: case01 fails 52 iterations' worth); a case may cost 25 % more, so that a Newton or
 #: step-control change costing a quarter more turns it red. case07: penalty x0.01 / x100.
 BUDGETS = {
-    "case01": (206, 30),
-    "case02": (20, 3),
-    "case03": (167, 26),
-    "case04": (81, 18),
-    "case05": (146, 39),
-    "case06": (125, 20),
-    "case07_x0.01": (29, 6),
-    "case07_x100": (102, 9),
-    "case10": (113, 20),
-    "case12": (136, 15),  # with the interval retry (the failed tries are not counted)
+    "case01": (206, 30, 25),
+    "case02": (20, 3, 0),
+    "case03": (167, 26, 0),
+    "case04": (81, 18, 6),
+    "case05": (146, 39, 0),
+    "case06": (125, 20, 0),
+    "case07_x0.01": (29, 6, 0),
+    "case07_x100": (102, 9, 31),
+    "case10": (113, 20, 0),
+    "case12": (136, 15, 125),  # with the interval retry: its failed tries reach the floor
 }
 
 
 def assert_within_budget(case, outcome, problem):
-    """Cost at most BUDGETS[case] + 25 % (iterations, sub-steps), and a finite final
-    displacement on every rank (the state the run ended on, not only the recorded ones)."""
+    """Cost at most BUDGETS[case] + 25 % (converged iterations, sub-steps, failed
+    iterations), and a finite final displacement on every rank (the state the run ended on,
+    not only the recorded ones)."""
     its = sum(r.newton_iterations for r in outcome.records)
     substeps = sum(r.substeps for r in outcome.records)
-    max_its, max_substeps = (int(np.ceil(1.25 * n)) for n in BUDGETS[case])
-    assert its <= max_its and substeps <= max_substeps, (case, its, substeps, BUDGETS[case])
+    failed = sum(r.failed_iterations for r in outcome.records)
+    limits = [int(np.ceil(1.25 * n)) for n in BUDGETS[case]]
+    cost = (its, substeps, failed)
+    assert all(c <= m for c, m in zip(cost, limits, strict=True)), (case, cost, BUDGETS[case])
     assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
 
 
