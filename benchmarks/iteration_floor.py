@@ -140,15 +140,19 @@ def floor_parts(problem) -> dict[str, float]:
     problem.timings.update(saved_t)
     problem.evaluations.update(saved_n)
 
-    def solve():
+    def first_solve():
+        """A KSP with the run's options, set up and solved once (analysis included)."""
         ksp = PETSc.KSP().create(problem.comm)
         ksp.setOptionsPrefix(problem.prefix)
         ksp.setOperators(problem.A)
         ksp.setFromOptions()
         y = problem.b.duplicate()
         ksp.solve(problem.b, y)
-        ksp.destroy()
-        y.destroy()
+        return ksp, y
+
+    def solve():
+        for obj in first_solve():
+            obj.destroy()
 
     before = petsc_events()
     t_scratch = best_of(3, solve)
@@ -156,12 +160,7 @@ def floor_parts(problem) -> dict[str, float]:
 
     # As in the run: the symbolic analysis once, then per iteration a new matrix state
     # (same pattern) refactorised numerically and solved.
-    ksp = PETSc.KSP().create(problem.comm)
-    ksp.setOptionsPrefix(problem.prefix)
-    ksp.setOperators(problem.A)
-    ksp.setFromOptions()
-    y = problem.b.duplicate()
-    ksp.solve(problem.b, y)
+    ksp, y = first_solve()
 
     def refactor_and_solve():
         problem.A.assemble()  # a new state: PCSetUp refactorises, reusing the analysis

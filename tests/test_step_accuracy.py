@@ -11,6 +11,7 @@ import pytest
 
 from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
+from sphere_triax.stepping import INTERVAL_RETRIES
 
 STRAIN = 0.06  # uniaxial, one wall, well into the plastic stage (yield ~0.001)
 
@@ -119,7 +120,7 @@ def test_step_floor_stops_a_crawl():
     assert problem.snes.getConvergedReason() < 0
 
 
-@pytest.mark.parametrize("factor", [0.25, 0.5])
+@pytest.mark.parametrize("factor", [0.25, 0.5, 0.7])
 def test_cutback_tries_the_factor_then_the_floor(caplog, factor):
     """A failed sub-step is tried again at cutback_factor of itself, clamped to the floor
     nominal / 2**max_cutbacks, and the floor itself is tried before the interval is done
@@ -145,14 +146,17 @@ def test_cutback_tries_the_factor_then_the_floor(caplog, factor):
         outcome, _ = simulate(scene)
     assert not outcome.completed
     tried = [float(s) for s in re.findall(r"strain ([0-9.]+): diverged", caplog.text)]
+    assert "floor of 3 halvings" in outcome.message
     expected = []
-    for nominal in (0.04, 0.02, 0.01):  # the interval, then its two retries at half
+    for retry in range(INTERVAL_RETRIES + 1):  # the interval, then its retries at half
+        nominal = 0.04 / 2**retry
         dt, floor = nominal, nominal / 8
         while True:
             expected.append(dt)
             if dt <= floor * (1 + 1e-9):
                 break
             dt = max(factor * dt, floor)
-    # factor 0.25: 0.04, 0.01, 0.005 | 0.02, 0.005, 0.0025 | ...; 0.5: four per nominal
-    assert len(expected) == (9 if factor == 0.25 else 12)
-    assert tried == pytest.approx(expected, rel=1e-5)
+    # per nominal n: 0.25: n, n/4, n/8 (clamped); 0.5: n, n/2, n/4, n/8; 0.7: n, 0.7 n, ...,
+    # 0.168 n, then n/8 (0.1176 n clamped)
+    assert len(expected) == {0.25: 9, 0.5: 12, 0.7: 21}[factor]
+    assert tried == pytest.approx(expected, rel=1e-5, abs=1e-6)  # the log prints 6 decimals

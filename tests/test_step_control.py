@@ -120,28 +120,6 @@ def test_every_factor_ends_past_a_barrier(factor):
         assert b - a >= lowest * (1 - 1e-9) or math.isclose(b, 0.1), (a, b)
 
 
-@pytest.mark.parametrize("factor", [0.25, 0.5, 0.7])
-def test_a_sliver_failure_at_the_floor_stops_or_retries(factor):
-    """Newton never converges: each reported interval is tried at the nominal sub-step, cut
-    by the factor down to the floor (clamped), the floor tried once, and the interval done
-    again at half the nominal INTERVAL_RETRIES times, then the run stops with the floor's
-    message: the sub-steps derived by hand."""
-    problem = StandIn(scene(final=0.04, increment=0.04, factor=factor), lambda a, b: False)
-    outcome = run_loading(problem)
-    assert not outcome.completed and "floor of 3 halvings" in outcome.message
-    expected = []
-    nominal = 0.04
-    for _ in range(INTERVAL_RETRIES + 1):
-        dt, floor = nominal, nominal / 8
-        while True:
-            expected.append(dt)
-            if dt <= floor * (1 + 1e-9):
-                break
-            dt = max(factor * dt, floor)
-        nominal /= 2
-    assert [b - a for a, b in problem.tried] == pytest.approx(expected, rel=1e-9)
-
-
 def test_failed_iterations_are_recorded():
     """Every failed attempt's Newton iterations (25 each in the stand-in) are in the
     records' failed_iterations, every converged one's (3) in newton_iterations."""
