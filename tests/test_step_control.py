@@ -120,16 +120,26 @@ def test_every_factor_ends_past_a_barrier(factor):
         assert b - a >= lowest * (1 - 1e-9) or math.isclose(b, 0.1), (a, b)
 
 
-def test_failed_iterations_are_recorded():
-    """Every failed attempt's Newton iterations (25 each in the stand-in) are in the
-    records' failed_iterations, every converged one's (3) in newton_iterations."""
-    problem = StandIn(scene(factor=0.25), lambda a, b: b <= 0.03 + 1e-12 or b - a <= 0.0125 + 1e-12)
+@pytest.mark.parametrize("factor", [0.25, 0.7])
+def test_failed_iterations_are_recorded(factor):
+    """Every Newton iteration is counted once: the kept sub-steps' (3 each in the stand-in)
+    in newton_iterations, the rest in failed_iterations: the failed attempts' (25 each) and,
+    with 0.7, whose stretched floor fails and makes the interval start again (the barrier
+    case above), the converged sub-steps that retry discarded."""
+    problem = StandIn(
+        scene(factor=factor), lambda a, b: b <= 0.03 + 1e-12 or b - a <= 0.0125 + 1e-12
+    )
     outcome = run_loading(problem)
     assert outcome.completed
     oks = [problem.converges(a, b) for a, b in problem.tried]
-    assert sum(r.failed_iterations for r in outcome.records) == 25 * oks.count(False) > 0
-    assert sum(r.newton_iterations for r in outcome.records) == 3 * oks.count(True)
-    assert sum(r.cutbacks for r in outcome.records) == oks.count(False)
+    kept = sum(r.substeps for r in outcome.records)
+    newton = sum(r.newton_iterations for r in outcome.records)
+    failed = sum(r.failed_iterations for r in outcome.records)
+    assert newton == 3 * kept
+    assert newton + failed == 25 * oks.count(False) + 3 * oks.count(True)
+    assert sum(r.cutbacks for r in outcome.records) == oks.count(False) > 0
+    discarded = oks.count(True) - kept  # converged, then thrown away by a retry
+    assert (discarded == 0) if factor == 0.25 else (discarded > 0)
 
 
 def test_no_cutbacks_stops_at_the_first_failure():

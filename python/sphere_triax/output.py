@@ -88,7 +88,7 @@ SCHEMA = (
     Column(
         "failed_its",
         "-",
-        "Newton iterations of those failed attempts (not in newton_its)",
+        "Newton iterations not kept: failed attempts, sub-steps an interval retry redid",
         csv=False,
     ),
     Column("max_penetration", "mm", "largest wall penetration at the surface nodes", csv=False),

@@ -72,8 +72,9 @@ class StepRecord:
     contact_area: np.ndarray | None = None
     free_radius: float = float("nan")
     free_radius_spread: float = float("nan")
-    #: Newton iterations of the failed (cut-back) attempts since the previous record: the
-    #: work ``newton_iterations`` (converged sub-steps only) leaves out
+    #: Newton iterations since the previous record that the run did not keep: its failed
+    #: (cut-back) attempts, and the converged sub-steps an interval retry discarded; the
+    #: work ``newton_iterations`` (the kept sub-steps only) leaves out
     failed_iterations: int = 0
 
 
@@ -292,8 +293,9 @@ def run_loading(
                 state0, previous, t, its_start, substeps_start = start
                 problem.restore(state0)
                 problem.set_time(t)
-                # cut-backs and failed iterations stay counted; the redone converged work
-                # replaces the first
+                # cut-backs and failed iterations stay counted, and the converged work the
+                # retry discards joins the latter (the interval's sub-steps are redone)
+                its_failed += its_total - its_start
                 its_total, substeps = its_start, substeps_start
                 dt = nominal
                 step_log.info(

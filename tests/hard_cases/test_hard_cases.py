@@ -61,7 +61,7 @@ BUDGETS = {
     "case07_x0.01": (29, 6, 0),
     "case07_x100": (102, 9, 31),
     "case10": (113, 20, 0),
-    "case12": (136, 15, 125),  # with the interval retry: its failed tries reach the floor
+    "case12": (136, 15, 166),  # the interval retry: failed tries + the converged ones it redid
 }
 
 
