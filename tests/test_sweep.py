@@ -711,7 +711,8 @@ def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, 
 
 def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
     """keep_run: a run that stopped in DIR leaves the completed copy in RESULTS as it was;
-    a completed one replaces it, as a whole, with no temporary folder left."""
+    a completed one replaces it, as a whole, with no temporary folder left; the same files
+    again leave it untouched."""
     from sphere_triax.scene import scene_to_toml
     from sphere_triax.sweep import is_done, keep_run
 
@@ -736,6 +737,9 @@ def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
     write(out, "completed", "new\n")
     assert keep_run(out, kept, run)
     assert (kept / run.folder / "curves.csv").read_text() == "new\n"
+    before = (kept / run.folder / "curves.csv").stat().st_ino  # a copy would be a new file
+    assert keep_run(out, kept, run)  # the same files again: the kept copy is not rewritten
+    assert (kept / run.folder / "curves.csv").stat().st_ino == before
     assert not [p.name for p in (kept / run.folder).parent.iterdir() if p.name.startswith(".")]
 
 

@@ -49,7 +49,7 @@ import numpy as np
 
 from sphere_triax.files import atomic_savefig, atomic_write_text, umask_mode
 from sphere_triax.scene import Scene
-from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, finished_root, keep_run, run_state
+from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, finished_run, keep_run
 
 OUTPUTS = ("front.md", "front.json", "front.png")
 STATUS_MISSING = "not run"
@@ -97,10 +97,10 @@ def at_strains(columns: dict[str, np.ndarray], strains, names) -> np.ndarray:
 
 
 def read_result(out: Path, run: SweepRun, strains, kept: Path | None = None) -> RunResult:
-    root = finished_root((out, kept), run)
-    cost = None if root is None else run_state(root, run)
-    if cost is None:
+    found = finished_run((out, kept), run)
+    if found is None:
         return RunResult(run, None)
+    root, cost = found
     cols = read_csv_columns(root / run.folder / "curves.csv")
     forces = at_strains(cols, strains, ("F_x", "F_y", "F_z"))
     est = None
@@ -488,17 +488,14 @@ def fit_hardness(sweep: Sweep, out: Path, kept: Path | None = None) -> HardnessF
     with its table1.md/json written into DIR/fit/table1/; None without [fit]."""
     if not sweep.fit_runs:
         return None
-    roots = {r.name: finished_root((out, kept), r) for r in sweep.fit_runs}
-    done = [
-        r for r in sweep.fit_runs
-        if roots[r.name] is not None and run_state(roots[r.name], r)["status"] == "completed"
-    ]  # fmt: skip
+    found = {r.name: finished_run((out, kept), r) for r in sweep.fit_runs}
+    done = [f for f in found.values() if f is not None and f[1]["status"] == "completed"]
     if len(done) < len(sweep.fit_runs):
         return HardnessFitSummary(None, f"pending: {len(done)} of 4 fit runs completed")
     from sphere_triax.analysis.table1 import table1, write_table1
 
     try:
-        folders = [roots[r.name] / r.folder for r in sweep.fit_runs]
+        folders = [found[r.name][0] / r.folder for r in sweep.fit_runs]
         result = table1(folders, fit_variants=False)
     except (ValueError, KeyError) as e:
         return HardnessFitSummary(None, f"the fit failed: {' '.join(str(e).split())}")

@@ -473,21 +473,20 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
     return cost
 
 
-def finished_root(roots, run: SweepRun) -> Path | None:
-    """The first of ``roots`` (DIR, then RESULTS) whose folder of ``run`` holds it finished
-    (completed first: a run that stopped in DIR but completed in RESULTS is the latter)."""
+def finished_run(roots, run: SweepRun) -> tuple[Path, dict[str, Any]] | None:
+    """(root, sweep.json) of the first of ``roots`` (DIR, then RESULTS) whose folder of
+    ``run`` holds it finished, completed ones first (a run that stopped in DIR but completed
+    in RESULTS is the latter); None if none does."""
     found = [(Path(r), run_state(r, run)) for r in roots if r is not None]
     found = [(r, c) for r, c in found if c is not None]
-    for root, cost in found:
-        if cost["status"] == "completed":
-            return root
-    return found[0][0] if found else None
+    done = [(r, c) for r, c in found if c["status"] == "completed"]
+    return (done or found or [None])[0]
 
 
 def is_done(out: Path, run: SweepRun, kept: Path | None = None) -> bool:
     """Completed in DIR, or kept completed in RESULTS (``kept``)."""
-    root = finished_root((out, kept), run)
-    return root is not None and run_state(root, run)["status"] == "completed"
+    found = finished_run((out, kept), run)
+    return found is not None and found[1]["status"] == "completed"
 
 
 def keep_run(out: Path, kept: Path, run: SweepRun) -> bool:
@@ -503,6 +502,10 @@ def keep_run(out: Path, kept: Path, run: SweepRun) -> bool:
     if mine is not None and mine["status"] == "completed" and cost["status"] != "completed":
         return False
     source, target = Path(out) / run.folder, Path(kept) / run.folder
+    names = [n for n in KEPT if (source / n).exists()]
+    if mine is not None and sorted(p.name for p in target.iterdir()) == sorted(names):
+        if all((source / n).read_bytes() == (target / n).read_bytes() for n in names):
+            return True  # kept as it is: leave the committed files untouched
     target.parent.mkdir(parents=True, exist_ok=True)
 
     def scratch() -> Path:
@@ -510,9 +513,8 @@ def keep_run(out: Path, kept: Path, run: SweepRun) -> bool:
 
     tmp, aside = scratch(), None
     try:
-        for name in KEPT:
-            if (source / name).exists():
-                shutil.copyfile(source / name, tmp / name)
+        for name in names:
+            shutil.copyfile(source / name, tmp / name)
         os.chmod(tmp, umask_mode(0o777))
         if target.exists():
             aside = scratch()
@@ -689,7 +691,7 @@ def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any
         "newton_iterations_per_run": its,
         "substeps": sum(r.substeps for o in runs for r in o.records),
         "cutbacks": sum(r.cutbacks for o in runs for r in o.records),
-        # the failed attempts' Newton iterations (newton_iterations counts converged ones)
+        # Newton iterations not kept: failed attempts, sub-steps a retry redid (stepping.py)
         "failed_newton_iterations": sum(r.failed_iterations for o in runs for r in o.records),
         "timings_s": timings,
         "assembly_s": assembly,
