@@ -133,7 +133,7 @@ def floor_parts(problem) -> dict[str, float]:
     trials = []
     for _ in range(3):  # per trial the slowest rank, then the best trial (as best_of)
         before = dict(problem.timings)
-        problem.assemble_system()
+        problem.newton.assemble_system()
         mine = [problem.timings[k] - before[k] for k in ("jacobian", "residual")]
         trials.append([MPI.COMM_WORLD.allreduce(t, op=MPI.MAX) for t in mine])
     t_jac, t_res = (min(column) for column in zip(*trials, strict=True))
@@ -143,11 +143,11 @@ def floor_parts(problem) -> dict[str, float]:
     def first_solve():
         """A KSP with the run's options, set up and solved once (analysis included)."""
         ksp = PETSc.KSP().create(problem.comm)
-        ksp.setOptionsPrefix(problem.prefix)
-        ksp.setOperators(problem.A)
+        ksp.setOptionsPrefix(problem.newton.prefix)
+        ksp.setOperators(problem.newton.A)
         ksp.setFromOptions()
-        y = problem.b.duplicate()
-        ksp.solve(problem.b, y)
+        y = problem.newton.b.duplicate()
+        ksp.solve(problem.newton.b, y)
         return ksp, y
 
     def solve():
@@ -163,8 +163,8 @@ def floor_parts(problem) -> dict[str, float]:
     ksp, y = first_solve()
 
     def refactor_and_solve():
-        problem.A.assemble()  # a new state: PCSetUp refactorises, reusing the analysis
-        ksp.solve(problem.b, y)
+        problem.newton.A.assemble()  # a new state: PCSetUp refactorises, reusing the analysis
+        ksp.solve(problem.newton.b, y)
 
     t_solve = best_of(3, refactor_and_solve)
     ksp.destroy()

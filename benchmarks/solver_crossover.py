@@ -44,9 +44,9 @@ import numpy as np
 from mpi4py import MPI
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
+from sphere_triax.newton import LINEAR_SOLVERS
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
-from sphere_triax.solver import LINEAR_SOLVERS
 
 
 def make_scene(size: float, plastic: bool):
@@ -79,23 +79,23 @@ def time_solver(problem, solver: str, repeats: int = 3) -> dict:
     for k, v in LINEAR_SOLVERS[solver].items():
         opts[prefix + k] = v
     if solver == "gamg":
-        problem.A.setNearNullSpace(problem._rigid_body_modes())
+        problem.newton.attach_rigid_body_modes()
     ksp = PETSc.KSP().create(comm)
     ksp.setOptionsPrefix(prefix)
-    ksp.setOperators(problem.A)
+    ksp.setOperators(problem.newton.A)
     ksp.setFromOptions()
-    y = problem.b.duplicate()
+    y = problem.newton.b.duplicate()
     comm.barrier()
     t0 = time.perf_counter()
-    ksp.solve(problem.b, y)  # first solve: symbolic analysis / first set-up
+    ksp.solve(problem.newton.b, y)  # first solve: symbolic analysis / first set-up
     first = slowest(comm, time.perf_counter() - t0)
     times, its = [], []
     for _ in range(repeats):
-        problem.assemble_system()  # new values, same pattern: what Newton sees
-        ksp.setOperators(problem.A)
+        problem.newton.assemble_system()  # new values, same pattern: what Newton sees
+        ksp.setOperators(problem.newton.A)
         comm.barrier()
         t0 = time.perf_counter()
-        ksp.solve(problem.b, y)
+        ksp.solve(problem.newton.b, y)
         times.append(slowest(comm, time.perf_counter() - t0))
         its.append(ksp.getIterationNumber())
     reason = ksp.getConvergedReason()
@@ -117,7 +117,7 @@ def measure(size: float, plastic: bool, solvers: list[str]) -> dict:
         trials = []
         for _ in range(3):
             before = dict(problem.timings)
-            problem.assemble_system()
+            problem.newton.assemble_system()
             trials.append(
                 sum(slowest(comm, problem.timings[k] - before[k]) for k in ("jacobian", "residual"))
             )

@@ -43,7 +43,7 @@ def test_contact_area_of_each_wall_is_the_cut_cap(dilated):
     walls, problem = dilated
     radius = (1.0 + ALPHA) * R0
     cap = 2.0 * np.pi * radius * (radius - R0)
-    areas = problem.contact_areas()
+    areas = problem.measurements.contact_areas()
     for i, a in enumerate("xyz"):
         if a in walls:
             # the cap edge falls between quadrature points: a ring of facets (0.02 mm wide
@@ -55,7 +55,7 @@ def test_contact_area_of_each_wall_is_the_cut_cap(dilated):
 
 def test_free_surface_radius_is_the_dilated_radius(dilated):
     _, problem = dilated
-    radius, spread = problem.free_surface_radius()
+    radius, spread = problem.measurements.free_surface_radius()
     assert radius == pytest.approx((1.0 + ALPHA) * R0, rel=1e-4)
     assert 0.0 <= spread < 1e-4 * R0
 
@@ -72,6 +72,6 @@ def test_no_free_surface_gives_nan():
     problem.set_time(0.0)
     problem.u.interpolate(lambda x: 1.0 * x)
     problem.u.x.scatter_forward()
-    radius, spread = problem.free_surface_radius()
+    radius, spread = problem.measurements.free_surface_radius()
     assert np.isnan(radius) and np.isnan(spread)
-    assert problem.free_surface_fraction() == 0.0
+    assert problem.measurements.free_surface_fraction() == 0.0

@@ -46,33 +46,33 @@ def test_auto_picks_by_size_and_records_the_choice(shared_tmp, monkeypatch):
     the run records what it used, and GAMG gets its near-nullspace."""
     import json
 
-    from sphere_triax import solver
+    from sphere_triax import newton
 
     assert scene_from_dict({}).solver.linear_solver == "auto"
     ranks = min(MPI.COMM_WORLD.size, 2)
     outcome, problem = simulate(_tiny_elastic_scene("auto"), shared_tmp / "small")
     MPI.COMM_WORLD.barrier()  # run.json is written on rank 0
     assert outcome.completed
-    assert problem.num_dofs() < solver.GAMG_ABOVE_DOFS[("elastic", ranks)]
-    assert problem.linear_solver == "mumps" and problem.options["pc_type"] == "lu"
+    assert problem.num_dofs() < newton.GAMG_ABOVE_DOFS[("elastic", ranks)]
+    assert problem.newton.linear_solver == "mumps" and problem.newton.options["pc_type"] == "lu"
     assert json.loads((shared_tmp / "small" / "run.json").read_text())["linear_solver"] == "mumps"
 
-    monkeypatch.setitem(solver.GAMG_ABOVE_DOFS, ("elastic", 1), 10)
-    monkeypatch.setitem(solver.GAMG_ABOVE_DOFS, ("elastic", 2), 10)
+    monkeypatch.setitem(newton.GAMG_ABOVE_DOFS, ("elastic", 1), 10)
+    monkeypatch.setitem(newton.GAMG_ABOVE_DOFS, ("elastic", 2), 10)
     outcome, problem = simulate(_tiny_elastic_scene("auto"), shared_tmp / "large")
     MPI.COMM_WORLD.barrier()
     assert outcome.completed
-    assert problem.linear_solver == "gamg" and problem.options["pc_type"] == "gamg"
-    assert problem.A.getNearNullSpace() is not None
+    assert problem.newton.linear_solver == "gamg" and problem.newton.options["pc_type"] == "gamg"
+    assert problem.newton.A.getNearNullSpace() is not None
     assert json.loads((shared_tmp / "large" / "run.json").read_text())["linear_solver"] == "gamg"
     # a named solver is never overridden
     _, problem = simulate(_tiny_elastic_scene("mumps"))
-    assert problem.linear_solver == "mumps"
+    assert problem.newton.linear_solver == "mumps"
 
 
 def test_choose_linear_solver_by_law_and_ranks():
     """The table is indexed by law and min(ranks, 2); names pass through."""
-    from sphere_triax.solver import GAMG_ABOVE_DOFS, choose_linear_solver
+    from sphere_triax.newton import GAMG_ABOVE_DOFS, choose_linear_solver
 
     for law, plastic in (("elastic", False), ("plastic", True)):
         for ranks in (1, 2, 64):

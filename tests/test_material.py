@@ -2,53 +2,15 @@
 
 from __future__ import annotations
 
-import basix.ufl
 import numpy as np
 import pytest
-from dolfinx import fem, mesh
-from mpi4py import MPI
 
-from sphere_triax import compat
+from material_point import MaterialPoint
 from sphere_triax.material import J2Plasticity, NeoHookean
 
 E, NU, SY = 1.0e4, 0.3, 100.0
 MU = E / (2 * (1 + NU))  # 3846.15 MPa
 KAPPA = E / (3 * (1 - 2 * NU))  # 8333.33 MPa
-
-
-class Point:
-    """One material point: F as a Constant, the history G, eps_p on a 1-point rule."""
-
-    def __init__(self, law):
-        self.law = law
-        self.msh = mesh.create_unit_cube(MPI.COMM_SELF, 1, 1, 1, mesh.CellType.tetrahedron)
-        Q = basix.ufl.quadrature_element(self.msh.basix_cell(), value_shape=(3, 3), degree=1)
-        Qs = basix.ufl.quadrature_element(self.msh.basix_cell(), value_shape=(), degree=1)
-        self.G = fem.Function(fem.functionspace(self.msh, Q))
-        self.G.x.array.reshape(-1, 9)[:] = np.eye(3).ravel()
-        self.ep = fem.Function(fem.functionspace(self.msh, Qs))
-        self.F = fem.Constant(self.msh, np.eye(3))
-        pts = compat.quadrature_points(self.G.function_space)
-        self.cells = np.arange(1, dtype=np.int32)
-        if isinstance(law, J2Plasticity):
-            self.tau = fem.Expression(law.kirchhoff(self.F, self.G), pts)
-            self.G_new = fem.Expression(law.updated_metric(self.F, self.G), pts)
-            self.ep_new = fem.Expression(
-                self.ep + law.plastic_strain_increment(self.F, self.G), pts
-            )
-        else:
-            self.tau = fem.Expression(law.kirchhoff(self.F), pts)
-
-    def stress(self, F):
-        self.F.value[:] = F
-        return compat.eval_expression(self.tau, self.msh, self.cells)[0, 0]
-
-    def commit(self):
-        G = compat.eval_expression(self.G_new, self.msh, self.cells)[0, 0]
-        ep = compat.eval_expression(self.ep_new, self.msh, self.cells)[0, 0]
-        self.G.x.array.reshape(-1, 9)[:] = G.ravel()
-        self.ep.x.array[:] = ep
-        return G, float(ep)
 
 
 def von_mises(tau):
@@ -64,7 +26,7 @@ def test_neo_hookean_homogeneous_values():
     """F = diag(a, 1, 1): J = a, b_bar = a^(-2/3) diag(a^2, 1, 1),
     tau = kappa/2 (a^2 - 1) I + mu a^(-2/3) (diag(a^2, 1, 1) - (a^2 + 2)/3 I)."""
     a = 1.05
-    p = Point(NeoHookean(E, NU))
+    p = MaterialPoint(NeoHookean(E, NU))
     tau = p.stress(np.diag([a, 1.0, 1.0]))
     dev = a ** (-2 / 3) * (np.diag([a**2, 1, 1]) - (a**2 + 2) / 3 * np.eye(3))
     expected = KAPPA / 2 * (a**2 - 1) * np.eye(3) + MU * dev
@@ -72,7 +34,7 @@ def test_neo_hookean_homogeneous_values():
 
 
 def test_undeformed_state_is_stress_free_and_finite():
-    p = Point(J2Plasticity(NeoHookean(E, NU), SY))
+    p = MaterialPoint(J2Plasticity(NeoHookean(E, NU), SY))
     tau = p.stress(np.eye(3))
     assert np.all(np.isfinite(tau)) and np.allclose(tau, 0.0, atol=1e-12)
 
@@ -84,7 +46,7 @@ def test_isochoric_uniaxial_path_plateaus_at_yield():
     l_y = 1.00868 (Newton on the cubic below). After yield, perfect plasticity: von Mises
     = sy exactly, and the equivalent plastic strain grows like ln(l / l_y)."""
     law = J2Plasticity(NeoHookean(E, NU), SY)
-    p = Point(law)
+    p = MaterialPoint(law)
     lam_y = 1.0
     for _ in range(30):
         lam_y -= (MU * (lam_y**2 - 1 / lam_y) - SY) / (MU * (2 * lam_y + lam_y**-2))
@@ -110,7 +72,7 @@ def test_elastic_unloading_after_yield_is_linear_in_b():
     """Back from l = 1.05 to l = 1.04 the response is elastic: the deviator changes by the
     neo-Hookean law from the frozen plastic metric, von Mises drops below sy."""
     law = J2Plasticity(NeoHookean(E, NU), SY)
-    p = Point(law)
+    p = MaterialPoint(law)
     for lam in np.linspace(1.0, 1.05, 51)[1:]:
         p.stress(isochoric_stretch(lam))
         p.commit()
@@ -132,7 +94,7 @@ def test_yield_measure_bounds_the_named_stress(measure):
     steps (proportional: the return is exact): the von Mises value of the named stress sits
     on sy, i.e. tau's at sy (Kirchhoff) or at J sy (Cauchy, sigma = tau / J)."""
     law = J2Plasticity(NeoHookean(E, NU), SY, yield_measure=measure)
-    p = Point(law)
+    p = MaterialPoint(law)
     for t in np.linspace(0.0, 1.0, 21)[1:]:
         F = np.diag([1 - 0.07 * t, 1 - 0.01 * t, 1 - 0.01 * t])
         tau = p.stress(F)

@@ -8,13 +8,11 @@ from __future__ import annotations
 
 import signal
 
-import basix.ufl
 import numpy as np
 import pytest
-from dolfinx import fem, mesh
-from mpi4py import MPI
 
-from sphere_triax import compat, interrupt
+from material_point import MaterialPoint
+from sphere_triax import interrupt
 from sphere_triax.material import MIDPOINT_BLEND, J2Plasticity, NeoHookean
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -84,36 +82,6 @@ def numpy_step(F0, F1, G, method, floors=None):
     return tau, G_new
 
 
-class MaterialPoint:
-    """One quadrature point: F_start and F as Constants, the metric G as history; the
-    stress and the committed metric of the law's return map, as compiled Expressions."""
-
-    def __init__(self, return_map):
-        law = J2Plasticity(NeoHookean(E, NU), SY)
-        self.msh = mesh.create_unit_cube(MPI.COMM_SELF, 1, 1, 1, mesh.CellType.tetrahedron)
-        Q = basix.ufl.quadrature_element(self.msh.basix_cell(), value_shape=(3, 3), degree=1)
-        self.G = fem.Function(fem.functionspace(self.msh, Q))
-        self.G.x.array.reshape(-1, 9)[:] = I3.ravel()
-        self.F0 = fem.Constant(self.msh, I3)
-        self.F = fem.Constant(self.msh, I3)
-        start = self.F0 if return_map == "midpoint" else None
-        pts = compat.quadrature_points(self.G.function_space)
-        self.tau = fem.Expression(law.kirchhoff(self.F, self.G, start), pts)
-        self.G_new = fem.Expression(law.updated_metric(self.F, self.G, start), pts)
-        self.cells = np.arange(1, dtype=np.int32)
-
-    def _eval(self, expr):
-        return compat.eval_expression(expr, self.msh, self.cells)[0, 0]
-
-    def step(self, F0, F1, commit=True):
-        self.F0.value[:] = F0
-        self.F.value[:] = F1
-        tau, G = self._eval(self.tau), self._eval(self.G_new)
-        if commit:
-            self.G.x.array.reshape(-1, 9)[:] = G.ravel()
-        return tau, G
-
-
 def turning_path(t):
     """Compression along an axis that turns by 1.5 rad, with shear and volume change: the
     stress direction keeps turning while the point flows (non-proportional)."""
@@ -149,7 +117,7 @@ def reference():
 def test_ufl_midpoint_matches_numpy_along_a_loading_history():
     """Ten steps through first yield and on: after each, the UFL stress and metric equal
     the numpy transcription to round-off; the history is advanced by numpy's metric."""
-    p = MaterialPoint("midpoint")
+    p = MaterialPoint(J2Plasticity(NeoHookean(E, NU), SY), return_map="midpoint")
     G = I3
     times = np.linspace(0.0, 0.6, 11)
     flowed = 0
@@ -168,7 +136,7 @@ def test_ufl_midpoint_matches_numpy_where_alpha_is_floored():
     """The two floors of alpha (a reversing step; a convected start outside the surface,
     which tension gives at every small step) against numpy: stretch along x to 4 % in
     steps of 0.1 %, then one step back to 3 % compression. Both floors must set alpha."""
-    p = MaterialPoint("midpoint")
+    p = MaterialPoint(J2Plasticity(NeoHookean(E, NU), SY), return_map="midpoint")
     G, floors = I3, []
     stretch = [
         np.diag([1 + e, 1 / np.sqrt(1 + e), 1 / np.sqrt(1 + e)]) for e in np.linspace(0, 0.04, 41)
@@ -192,7 +160,7 @@ def test_midpoint_is_second_order_where_radial_return_is_first(reference):
     errors = {}
     for method in ("radial", "midpoint"):
         for n in (10, 20, 40):
-            p = MaterialPoint(method)
+            p = MaterialPoint(J2Plasticity(NeoHookean(E, NU), SY), return_map=method)
             tau = integrate(lambda a, b, _G, p=p: p.step(a, b), n)
             errors[method, n] = np.linalg.norm(tau - reference) / np.linalg.norm(reference)
     order = {

@@ -134,7 +134,7 @@ def test_step_floor_stops_a_crawl():
     assert not outcome.completed
     assert "floor of 3 halvings" in outcome.message
     assert len(outcome.records) == 1  # only the undeformed state
-    assert problem.snes.getConvergedReason() < 0
+    assert problem.newton.snes.getConvergedReason() < 0
 
 
 @pytest.mark.parametrize("factor", [0.25, 0.5, 0.7])

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from sphere_triax.newton import StepResult
 from sphere_triax.scene import scene_from_dict
-from sphere_triax.solver import StepResult
 from sphere_triax.stepping import INTERVAL_RETRIES, run_loading
 
 MAX_SOLVES = 500  # a control that loops fails the test here instead of hanging
@@ -28,6 +28,7 @@ class StandIn:
 
     def __init__(self, scene, converges):
         self.scene, self.comm, self.converges = scene, MPI.COMM_SELF, converges
+        self.measurements = ReadOuts()
         self.time = self.committed = 0.0
         self.tried: list[tuple[float, float]] = []  # (strain from, strain to) of each solve
 
@@ -57,11 +58,14 @@ class StandIn:
     def commit(self):
         self.committed = self.time
 
-    # read-outs of a record
-    def wall_forces(self):
+    def wall_displacements(self, t):
         return np.zeros(3)
 
-    def wall_displacements(self, t):
+
+class ReadOuts:
+    """The measurements a record reads (constants: the control does not look at them)."""
+
+    def wall_forces(self):
         return np.zeros(3)
 
     def free_surface_radius(self):

@@ -4,13 +4,10 @@ with volume change (J != 1)."""
 
 from __future__ import annotations
 
-import basix.ufl
 import numpy as np
 import pytest
-from dolfinx import fem, mesh
-from mpi4py import MPI
 
-from sphere_triax import compat
+from material_point import MaterialPoint
 from sphere_triax.material import J2Plasticity, NeoHookean
 
 E, NU, SY = 1.0e4, 0.3, 100.0
@@ -42,33 +39,6 @@ def numpy_step(F0, F1, G, k):
     return tau, G
 
 
-class SubsteppedPoint:
-    """One quadrature point: F and F_start as Constants, the metric G as history."""
-
-    def __init__(self, substeps):
-        law = J2Plasticity(NeoHookean(E, NU), SY)
-        self.msh = mesh.create_unit_cube(MPI.COMM_SELF, 1, 1, 1, mesh.CellType.tetrahedron)
-        Q = basix.ufl.quadrature_element(self.msh.basix_cell(), value_shape=(3, 3), degree=1)
-        self.G = fem.Function(fem.functionspace(self.msh, Q))
-        self.G.x.array.reshape(-1, 9)[:] = np.eye(3).ravel()
-        self.F0 = fem.Constant(self.msh, np.eye(3))
-        self.F = fem.Constant(self.msh, np.eye(3))
-        G_last, _ = law.substep_metric(self.F0, self.F, self.G, substeps)
-        pts = compat.quadrature_points(self.G.function_space)
-        self.tau = fem.Expression(law.kirchhoff(self.F, G_last), pts)
-        self.G_last = fem.Expression(G_last, pts)
-        self.cells = np.arange(1, dtype=np.int32)
-
-    def _eval(self, expr):
-        return compat.eval_expression(expr, self.msh, self.cells)[0, 0]
-
-    def step(self, F0, F1):
-        """Stress at F1 and the metric the last return starts from (before commit)."""
-        self.F0.value[:] = F0
-        self.F.value[:] = F1
-        return self._eval(self.tau), self._eval(self.G_last)
-
-
 def path(t):
     """Compression with shear that turns direction: non-proportional, J = det < 1."""
     return np.array(
@@ -84,12 +54,12 @@ def path(t):
 def test_ufl_substeps_match_numpy_along_a_loading_history(substeps):
     """Eight load steps of the path; after each, the UFL stress equals numpy's k returns
     (same law, independent code) to round-off; the history is advanced by numpy."""
-    p = SubsteppedPoint(substeps)
+    p = MaterialPoint(J2Plasticity(NeoHookean(E, NU), SY), substeps)
     G = np.eye(3)
     times = np.linspace(0.0, 1.0, 9)
     for t0, t1 in zip(times[:-1], times[1:], strict=True):
         F0, F1 = path(t0), path(t1)
-        tau_ufl, _ = p.step(F0, F1)
+        tau_ufl, _ = p.step(F0, F1, commit=False)
         # the metric before the last return: numpy's k-1 returns (identity path if k = 1)
         G_before = G
         for j in range(1, substeps):
@@ -109,8 +79,8 @@ def test_substeps_divide_the_error_of_one_large_step():
     tau_ref, _ = numpy_step(F0, F1, np.eye(3), 4000)
     errors = {}
     for k in (1, 8):
-        p = SubsteppedPoint(k)
-        tau, _ = p.step(F0, F1)
+        p = MaterialPoint(J2Plasticity(NeoHookean(E, NU), SY), k)
+        tau, _ = p.step(F0, F1, commit=False)
         errors[k] = np.linalg.norm(tau - tau_ref)
     assert errors[1] > 0.5  # MPa: a single return on this turning path is visibly off
     assert errors[8] < 0.25 * errors[1]

@@ -34,8 +34,8 @@ def test_the_exact_tangent_is_not_symmetric_where_the_material_flows(runs):
     """What the option is for: at the plastic end state the consistent tangent's
     antisymmetric part is well above round-off (else LDL^T would be exact Newton)."""
     _, problem = runs["exact"]
-    problem.assemble_system()
-    J = problem.A.copy()
+    problem.newton.assemble_system()
+    J = problem.newton.A.copy()
     asym = J.copy()
     asym.axpy(-1.0, J.transpose(), structure=J.Structure.DIFFERENT_NONZERO_PATTERN)
     assert _frobenius(asym) > 1e-8 * _frobenius(J)
@@ -43,10 +43,10 @@ def test_the_exact_tangent_is_not_symmetric_where_the_material_flows(runs):
 
 def test_symmetric_tangent_is_the_symmetric_part_and_factorised_as_ldlt(runs):
     _, problem = runs["symmetric"]
-    assert problem.options["pc_type"] == "cholesky"
-    assert problem.snes.getKSP().getPC().getType() == "cholesky"
-    problem.assemble_system()
-    A = problem.A
+    assert problem.newton.options["pc_type"] == "cholesky"
+    assert problem.newton.snes.getKSP().getPC().getType() == "cholesky"
+    problem.newton.assemble_system()
+    A = problem.newton.A
     # the exact consistent tangent at the same state, assembled apart from the solver
     J = A.duplicate()
     J.zeroEntries()

@@ -252,8 +252,8 @@ class RunWriter:
             "num_cells": problem.octant.num_cells,
             "num_dofs": problem.num_dofs(),
             "mpi_size": comm.size,
-            "linear_solver": problem.linear_solver,
-            "petsc_options": json.dumps(problem.options, sort_keys=True),
+            "linear_solver": problem.newton.linear_solver,
+            "petsc_options": json.dumps(problem.newton.options, sort_keys=True),
         }
         self.resumes = [] if restart is None else list(restart.resumes)
         segment = None

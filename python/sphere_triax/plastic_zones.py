@@ -69,7 +69,7 @@ class PlasticZones:
         patches joined; 'z-z': wall z's zone reaches the plane z = 0). Same on every rank."""
         cell_yield = fem.assemble_vector(self._yield_form).array[: self.num_owned]
         total = self.comm.allreduce(float(np.sum(cell_yield)), op=MPI.SUM)
-        fraction = total / self.problem.reference_volume
+        fraction = total / self.problem.measurements.reference_volume
         yielding = cell_yield / self._cell_volume > 0.5
         patches = {
             i: fem.assemble_vector(form).array[: self.num_owned] > 0

@@ -161,7 +161,7 @@ class Contact:
 class Solver:
     """Nonlinear and linear solver; ``petsc_options`` override the presets."""
 
-    # "auto" (by size, law and process count: solver.choose_linear_solver), "mumps" (direct
+    # "auto" (by size, law and process count: newton.choose_linear_solver), "mumps" (direct
     # LU) or "gamg" (GMRES + algebraic multigrid)
     linear_solver: str = "auto"
     max_newton_iterations: int = 25

@@ -123,9 +123,10 @@ def measure(
     t0,
     failed: int = 0,
 ):
-    force = problem.wall_forces()
+    m = problem.measurements
+    force = m.wall_forces()
     plastic_fraction, coalesced = zones.measure() if zones else (0.0, {})
-    radius, spread = problem.free_surface_radius()
+    radius, spread = m.free_surface_radius()
     return StepRecord(
         step=step,
         time=problem.time,
@@ -134,14 +135,14 @@ def measure(
         newton_iterations=its,
         substeps=substeps,
         cutbacks=cutbacks,
-        volume_ratio=problem.volume_ratio(),
-        max_penetration=problem.max_penetration(),
-        mean_penetration=problem.mean_penetration(force),
+        volume_ratio=m.volume_ratio(),
+        max_penetration=m.max_penetration(),
+        mean_penetration=m.mean_penetration(force),
         wall_time=_time.perf_counter() - t0,
-        free_surface_fraction=problem.free_surface_fraction(),
+        free_surface_fraction=m.free_surface_fraction(),
         plastic_volume_fraction=plastic_fraction,
         coalesced=coalesced,
-        contact_area=problem.contact_areas(),
+        contact_area=m.contact_areas(),
         free_radius=radius,
         free_radius_spread=spread,
         failed_iterations=failed,
