@@ -12,6 +12,7 @@ import functools
 import gc
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -83,6 +84,32 @@ def make_shared_tmp() -> Path:
 @pytest.fixture
 def shared_tmp():
     return make_shared_tmp()
+
+
+class SignalAfter:
+    """interrupt.collective that reports SIGTERM once it has been called more than
+    ``stop`` times (None: never): a run stopped at a chosen point of its Newton
+    iterations, on every rank alike (the call count is the same on each)."""
+
+    def __init__(self, original):
+        self.original, self.calls, self.stop = original, 0, None
+
+    def __call__(self, comm):
+        self.calls += 1
+        if self.stop is not None and self.calls > self.stop:
+            return signal.SIGTERM
+        return self.original(comm)
+
+
+@pytest.fixture
+def signal_after(monkeypatch) -> SignalAfter:
+    """Counts the stepping's and Newton's signal checks; set ``.stop`` (and reset
+    ``.calls``) to stop a run there. An uninterrupted run first gives the count to halve."""
+    from sphere_triax import interrupt  # noqa: PLC0415
+
+    stand_in = SignalAfter(interrupt.collective)
+    monkeypatch.setattr(interrupt, "collective", stand_in)
+    return stand_in
 
 
 def mpirun() -> list[str]:

@@ -6,13 +6,10 @@ and at 2 ranks)."""
 
 from __future__ import annotations
 
-import signal
-
 import numpy as np
 import pytest
 
 from material_point import MaterialPoint
-from sphere_triax import interrupt
 from sphere_triax.material import MIDPOINT_BLEND, J2Plasticity, NeoHookean
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -172,7 +169,7 @@ def test_midpoint_is_second_order_where_radial_return_is_first(reference):
     assert errors["midpoint", 20] < 0.1 * errors["radial", 20]
 
 
-def test_a_midpoint_run_resumes_on_its_uninterrupted_curve(shared_tmp, monkeypatch):
+def test_a_midpoint_run_resumes_on_its_uninterrupted_curve(shared_tmp, signal_after):
     """The midpoint return reads the last converged displacement (u_start) besides the
     history: a run stopped by a signal inside its second reported step and resumed from
     its checkpoint ends on the uninterrupted run's forces (a u_start not restored would
@@ -187,23 +184,14 @@ def test_a_midpoint_run_resumes_on_its_uninterrupted_curve(shared_tmp, monkeypat
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
-    original = interrupt.collective
-    calls = {"n": 0, "stop": None}
-
-    def counting(comm):  # the signal once the call count passes "stop"
-        calls["n"] += 1
-        stop = calls["stop"]
-        return signal.SIGTERM if stop is not None and calls["n"] > stop else original(comm)
-
-    monkeypatch.setattr(interrupt, "collective", counting)
     reference, _ = simulate(scene)
     assert reference.completed
-    calls.update(n=0, stop=calls["n"] // 2)  # halfway through the uninterrupted run
+    signal_after.calls, signal_after.stop = 0, signal_after.calls // 2  # halfway through it
     out = shared_tmp / "midpoint"
     stopped, _ = simulate(scene, out)
     assert stopped.interrupted and not stopped.completed
     assert 1 <= stopped.records[-1].step < 3
-    calls["stop"] = None
+    signal_after.stop = None
     resumed, _ = simulate(scene, out, resume=True)
     assert resumed.completed
     got = np.array([r.force[2] for r in resumed.records])

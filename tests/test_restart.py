@@ -497,3 +497,42 @@ def test_a_checkpoint_written_on_two_processes_restores_on_one(tmp_path):
         f["cells/vertices"][0, 0, 0] += 1e-6
     with pytest.raises(checkpoint.CheckpointError, match="another mesh"):
         checkpoint.restore(path, problem)
+
+
+def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
+    shared_tmp, signal_after
+):
+    """solver.stiffening_limit sizes the next sub-step from the force rate of the last
+    two converged sub-steps (stepping.py); the checkpoint keeps that rate. Uniaxial from
+    contact (a force rate that grows like strain^0.5), limited to 1.1, so the control
+    shortens most sub-steps: a run stopped by a signal halfway and resumed takes the same
+    sub-steps and ends on the uninterrupted forces (without the saved rate the first
+    sub-step after the resume would be a nominal one)."""
+    from sphere_triax.scene import scene_from_dict  # noqa: PLC0415
+    from sphere_triax.simulation import simulate  # noqa: PLC0415
+
+    scene = scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.3},
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.04,
+                        "steps": 2},
+            "mesh": {"size": 0.15, "pole_size": 0.05},
+            "solver": {"max_strain_increment": 0.01, "stiffening_limit": 1.1},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+    reference, _ = simulate(scene)
+    assert reference.completed
+    substeps = [r.substeps for r in reference.records]
+    assert sum(substeps) > 4  # the control shortened sub-steps (4 at the nominal 0.01)
+    signal_after.calls, signal_after.stop = 0, signal_after.calls // 2
+    out = shared_tmp / "stiffening"
+    stopped, _ = simulate(scene, out)
+    assert stopped.interrupted and not stopped.completed
+    signal_after.stop = None
+    resumed, _ = simulate(scene, out, resume=True)
+    assert resumed.completed
+    assert [r.substeps for r in resumed.records] == substeps
+    got = np.array([r.force[2] for r in resumed.records])
+    want = np.array([r.force[2] for r in reference.records])
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-9)

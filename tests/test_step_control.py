@@ -87,14 +87,25 @@ class ReadOuts:
         return np.zeros(3)
 
 
-def scene(final=0.1, steps=1, increment=0.1, max_cutbacks=3, factor=0.25):
+class StiffeningReadOuts(ReadOuts):
+    """The wall force F_z = exp(strain / scale) N of the stand-in's current state: its rate
+    grows by e over every ``scale`` of strain."""
+
+    def __init__(self, problem, scale):
+        self.problem, self.scale = problem, scale
+
+    def wall_forces(self):
+        return np.array([0.0, 0.0, math.exp(self.problem.strain(self.problem.time) / self.scale)])
+
+
+def scene(final=0.1, steps=1, increment=0.1, max_cutbacks=3, factor=0.25, stiffening=0.0):
     return scene_from_dict(
         {
             "material": {"yield_stress": 100.0},
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": final,
                         "steps": steps},
             "solver": {"max_strain_increment": increment, "max_cutbacks": max_cutbacks,
-                       "cutback_factor": factor},
+                       "cutback_factor": factor, "stiffening_limit": stiffening},
         }
     )  # fmt: skip
 
@@ -151,3 +162,29 @@ def test_no_cutbacks_stops_at_the_first_failure():
     problem = StandIn(scene(max_cutbacks=0), lambda a, b: False)
     outcome = run_loading(problem)
     assert not outcome.completed and len(problem.tried) == 1
+
+
+@pytest.mark.parametrize("limit", [0.0, 1.5, 2.0])
+def test_stiffening_limit_settles_on_the_step_of_its_growth(limit):
+    """F = exp(strain / 0.01): over equal sub-steps h the force rate grows by q = exp(h /
+    0.01), so the rule h_next = ln(limit) / ln(q) x h has the fixed point h* = 0.01
+    ln(limit) (4.05e-3 strain at 1.5, 6.93e-3 at 2). One reported interval of 0.1 (nominal
+    sub-step 0.01): after the first sub-steps find it, the sub-steps must sit on h* (1 %),
+    except the last (the rest up to 0.1); none below the floor (0.01 / 2^8); the run ends
+    on its final strain. Off (0), every sub-step is the nominal. Newton always converges
+    here (the rule acts on converged sub-steps)."""
+    problem = StandIn(
+        scene(final=0.1, steps=1, increment=0.01, max_cutbacks=8, stiffening=limit),
+        lambda a, b: True,
+    )
+    problem.measurements = StiffeningReadOuts(problem, 0.01)
+    outcome = run_loading(problem)
+    assert outcome.completed, outcome.message
+    assert problem.strain(problem.committed) == pytest.approx(0.1)
+    steps = np.array([b - a for a, b in problem.tried])
+    assert steps.min() >= 0.01 / 2**8 * (1 - 1e-9)
+    if limit == 0:
+        assert np.allclose(steps, 0.01)
+        return
+    settled = steps[6:-1]
+    assert len(settled) > 5 and np.allclose(settled, 0.01 * math.log(limit), rtol=0.01), steps

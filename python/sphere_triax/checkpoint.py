@@ -181,6 +181,10 @@ def gather_state(
         "previous_time": (
             float("nan") if loading.previous is None else float(loading.previous.time)
         ),
+        **{
+            f"force_rate_{i}": float("nan") if loading.force_rate is None else loading.force_rate[i]
+            for i in (0, 1)
+        },
         "resumes": json.dumps(resumes),
     }
     data["records"] = records_to_json(records)
@@ -307,6 +311,8 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         up = values_of("nodes", "previous_displacement").ravel()
         previous = ProblemState(float(attrs["previous_time"]), {"displacement": up})
     dt = float(attrs["dt"])
+    # (absent before 2026-12-19: no stiffening control then)
+    rate = tuple(float(attrs.get(f"force_rate_{i}", float("nan"))) for i in (0, 1))
     loading = LoadingState(
         **{k: int(attrs[k]) if k in attrs else _COUNTER_DEFAULTS[k] for k in _COUNTERS},
         time=float(attrs["time"]),
@@ -314,6 +320,7 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         started=bool(attrs["started"]),
         previous=previous,
         wall_time=float(attrs["wall_time"]),
+        force_rate=None if np.isnan(rate[0]) else rate,
     )
     problem.set_time(loading.time)
     problem.update_force_scale()  # solver.force_rtol: the uninterrupted run's tolerance

@@ -193,6 +193,12 @@ class Solver:
     # rule until 2026-12-18) reproduces the runs measured before (benchmarks/results/hard.md),
     # up to one more try at the floor after a sub-step clipped at the interval's end.
     cutback_factor: float = 0.25
+    # Step control by stiffening (after Bergan's current stiffness parameter): when the
+    # rate of the wall forces grew between the last two converged sub-steps, the next one is
+    # at most as long as the load over which, at that exponential growth, the rate grows by
+    # this factor (stepping.py); 0 = off. For the stage-4 onset, where the force triples
+    # within 0.01 of strain and a full sub-step fails (benchmarks/results/hard.md).
+    stiffening_limit: float = 0.0
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
     # 0.005 differ by ~1 %, benchmarks/results/plastic_convergence.md).
@@ -509,6 +515,13 @@ def _validate(scene: Scene) -> None:
         _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
     if not 0.05 <= s.cutback_factor <= 0.9:
         _fail("solver.cutback_factor", f"must be in [0.05, 0.9], got {s.cutback_factor}")
+    if s.stiffening_limit != 0 and not s.stiffening_limit > 1:
+        _fail("solver.stiffening_limit", f"must be 0 (off) or > 1, got {s.stiffening_limit}")
+    if s.stiffening_limit and s.richardson:
+        _fail(
+            "solver.stiffening_limit",
+            "must be 0 with richardson = true (the pair's sub-steps must nest exactly)",
+        )
     if o.field_interval < 0:
         _fail("output.field_interval", f"must be >= 0, got {o.field_interval}")
     if o.checkpoint_interval < 0:

@@ -95,6 +95,10 @@ class LoadingState:
     previous: ProblemState | None = None  # the converged state before, for the predictor
     wall_time: float = 0.0  # elapsed run time, s
     failed_iterations: int = 0  # since the last record (StepRecord.failed_iterations)
+    #: (|F(t) - F(t - dt)| / dt, t - dt / 2) of the last converged sub-step (N/s, the wall
+    #: forces as a vector; s): the force rate and the time it belongs to, for
+    #: solver.stiffening_limit; None before the first sub-step and after a reversal
+    force_rate: tuple[float, float] | None = None
 
 
 @dataclass
@@ -194,6 +198,9 @@ def run_loading(
     max_cutbacks = scene.solver.max_cutbacks
     cut = scene.solver.cutback_factor
     hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
+    limit = scene.solver.stiffening_limit
+    rate = loading.force_rate
+    force_now = problem.measurements.wall_forces() if limit > 0 else None
 
     def state_now(k, started=True):
         return LoadingState(
@@ -207,6 +214,7 @@ def run_loading(
             previous,
             _time.perf_counter() - t0,
             its_failed,
+            rate,
         )
 
     def interrupted(k, signum):
@@ -236,10 +244,11 @@ def run_loading(
         else:
             if k > 1 and segments[k - 1] != segments[k - 2]:
                 previous = None  # the walls reverse: do not extrapolate across the turn
+                rate = None
             dt = nominal if dt is None else min(max(dt, floor), nominal)
             its_total = substeps = cutbacks = its_failed = 0
         # the interval's start, for a retry at finer sub-steps (INTERVAL_RETRIES)
-        start = (problem.checkpoint(), previous, t, its_total, substeps)
+        start = (problem.checkpoint(), previous, t, its_total, substeps, rate, force_now)
         retries = INTERVAL_RETRIES if max_cutbacks > 0 else 0  # 0: the scene wants no halving
         while target - t > 1e-12 * targets[-1]:
             signum = interrupt.collective(comm)
@@ -270,6 +279,20 @@ def run_loading(
                 if on_substep is not None:
                     on_substep(k, t, strain_try, result.iterations)
                 dt = dt_try if result.iterations > hard else min(GROWTH * dt_try, nominal)
+                if limit > 0:
+                    force_new = problem.measurements.wall_forces()
+                    rate_new = (
+                        float(np.linalg.norm(force_new - force_now)) / dt_try,
+                        t - 0.5 * dt_try,
+                    )
+                    if rate is not None and rate[0] > 0 and rate_new[0] > rate[0]:
+                        # the force rate grew by exp(g) between the two sub-steps' middles
+                        # (a rate over a sub-step is the derivative at its middle, to second
+                        # order): at the same exponential growth, a sub-step of ln(limit) / g
+                        # times that distance sees it grow by `limit` (never below the floor)
+                        g = math.log(rate_new[0] / rate[0])
+                        dt = max(floor, min(dt, math.log(limit) / g * (rate_new[1] - rate[1])))
+                    force_now, rate = force_new, rate_new
                 continue
             problem.restore(state)
             if result.interrupted:  # the signal stopped Newton: not a failed step
@@ -291,7 +314,7 @@ def run_loading(
             if at_floor and retries > 0:
                 retries -= 1
                 nominal, floor = 0.5 * nominal, 0.5 * floor
-                state0, previous, t, its_start, substeps_start = start
+                state0, previous, t, its_start, substeps_start, rate, force_now = start
                 problem.restore(state0)
                 problem.set_time(t)
                 # cut-backs and failed iterations stay counted, and the converged work the

@@ -62,6 +62,7 @@ BUDGETS = {
     "case07_x100": (102, 9, 31),
     "case10": (113, 20, 0),
     "case12": (136, 15, 166),  # the interval retry: failed tries + the converged ones it redid
+    "case13": (215, 38, 0),  # solver.stiffening_limit = 1.25, 2026-12-19
 }
 
 
@@ -334,3 +335,39 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
     )
     reference, _ = simulate(fine)
     assert np.allclose(outcome.records[-1].force, reference.records[-1].force, rtol=5e-3)
+
+
+def interval_costs(outcome):
+    """Newton iterations of each reported interval, failed attempts included."""
+    return np.array([r.newton_iterations + r.failed_iterations for r in outcome.records[1:]])
+
+
+def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu04):
+    """Case 1's scene (to stage 4, reported every 0.02) with solver.stiffening_limit =
+    1.25. Without it the stage-4 onset (0.18-0.20: the force triples) takes a failed
+    attempt of the full 25 iterations and 5.2 times the median interval's iterations (the
+    fixture's run, asserted below so that this test shows what the control changes); with
+    it, no sub-step fails, no interval costs more than 5 times the median (issue 8, item 3,
+    stated there for wall time: here by Newton iterations, which the wall time follows),
+    and the run keeps to its budget. Its forces are no further from a run at sub-steps
+    of 0.0025 than the plain run's, or within 1 % of it, at every reported strain
+    (measured: -1.6 % against -3.4 % at 0.18, +0.67 % against +0.29 % at 0.20: the smaller
+    sub-steps carry less of the first-order load-step error)."""
+    plain, _ = deep_triaxial_nu04
+    costs = interval_costs(plain)
+    assert sum(r.failed_iterations for r in plain.records) > 0
+    assert costs.max() > 5 * np.median(costs)
+    outcome, problem = simulate(
+        scene(material={"poisson": 0.4}, solver={"stiffening_limit": 1.25}, **DEEP_1_1_1)
+    )
+    assert outcome.completed, outcome.message
+    assert_within_budget("case13", outcome, problem)
+    costs = interval_costs(outcome)
+    assert sum(r.failed_iterations for r in outcome.records) == 0
+    assert costs.max() <= 5 * np.median(costs), costs
+    fine, _ = simulate(
+        scene(material={"poisson": 0.4}, solver={"max_strain_increment": 0.0025}, **DEEP_1_1_1)
+    )
+    F_ref, F_plain, F = (np.array([r.force for r in o.records[1:]]) for o in (fine, plain, outcome))
+    error, error_plain = np.abs(F / F_ref - 1), np.abs(F_plain / F_ref - 1)
+    assert np.all((error <= error_plain + 1e-9) | (error <= 0.01)), (error, error_plain)
