@@ -32,10 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
-from sphere_triax.scene import scene_from_dict
+from sphere_triax.files import read_toml
+from sphere_triax.scene import SceneError, scene_from_dict
 from sphere_triax.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent
+COARSE_SCENE = ROOT / "scenes" / "newton_1-1-1_h0.15_coarse.toml"  # the tests' coarse scene
 FRONT = ROOT / "results" / "front" / "front.json"
 CHECK = (0.05, 0.10, 0.15)
 FINAL = 0.2
@@ -91,21 +93,9 @@ def coarse(tolerances):
     """The test's coarse scene at each tolerance: iterations and force change."""
     first = None
     for tol in tolerances:
-        outcome, _ = simulate(
-            scene_from_dict(
-                {
-                    "material": {"yield_stress": 100.0, "poisson": 0.3},
-                    "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3},
-                    "mesh": {"size": 0.15, "pole_size": 0.05, "patch_refinement": False},
-                    "solver": {
-                        "max_strain_increment": 0.005,
-                        "force_rtol": tol,
-                        "linear_solver": "mumps",
-                    },
-                    "output": {"field_interval": 0},
-                }
-            )  # fmt: skip
-        )
+        data = read_toml(COARSE_SCENE, "scene file", SceneError)
+        data["solver"]["force_rtol"] = tol
+        outcome, _ = simulate(scene_from_dict(data))
         forces = np.array([r.force for r in outcome.records[1:]])
         first = forces if first is None else first
         its = [r.newton_iterations for r in outcome.records[1:]]

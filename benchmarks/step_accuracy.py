@@ -60,6 +60,20 @@ def scene(loading, steps, size, pole, solver):
     )
 
 
+def observed_orders(f1, f2, f4) -> list[str]:
+    """log2((F2 - F1) / (F4 - F2)) per strain from three runs whose steps halve, printed;
+    "n/a" where it says nothing: the finer difference is at round-off (the runs coincide)
+    or the two differences have opposite signs (not yet in the asymptotic range)."""
+    out = []
+    for a, b, c in zip(f1, f2, f4, strict=True):
+        d1, d2 = b - a, c - b
+        if abs(d2) <= 1e-12 * abs(c) or d1 * d2 <= 0:
+            out.append("n/a")
+        else:
+            out.append(f"{np.log2(d1 / d2):.2f}")
+    return out
+
+
 def measure(loading, steps, size, pole, solver):
     axis = 0 if loading == "1:1:1" else 2
     t0 = time.perf_counter()
@@ -109,7 +123,7 @@ def main():
     for loading in loadings:
         ref_runs = [measure(loading, n, size, pole, {}) for n in REFERENCE]
         f1, f2, f4 = (r["F"] for r in ref_runs)
-        order = np.log2((f2 - f1) / (f4 - f2))
+        order = observed_orders(f1, f2, f4)
         reference = 2 * f4 - f2
         emit(
             f"\n{loading}: reference (2 F160 - F80) = "
@@ -117,7 +131,7 @@ def main():
             + " N at strain "
             + " / ".join(str(c) for c in CHECK)
             + "; observed order from 40/80/160 steps: "
-            + " / ".join(f"{p:.2f}" for p in order)
+            + " / ".join(order)
             + f"; those three runs: {sum(r['wall'] for r in ref_runs):.0f} s\n\n"
         )
         emit(
@@ -146,7 +160,7 @@ def main():
             m1, m2, m4 = (midpoint[n] for n in (10, 20, 40))
             emit(
                 "\nmidpoint: observed order from 10/20/40 steps "
-                + " / ".join(f"{p:.2f}" for p in np.log2(np.abs((m2 - m1) / (m4 - m2))))
+                + " / ".join(observed_orders(m1, m2, m4))
                 + "\n"
             )
     out.close()

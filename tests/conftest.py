@@ -25,26 +25,22 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 from mpi4py import MPI  # noqa: E402
 
 from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
-from sphere_triax.scene import Scene, scene_from_dict  # noqa: E402
+from sphere_triax.files import read_toml  # noqa: E402
+from sphere_triax.scene import Scene, SceneError, scene_from_dict  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 
 
+COARSE_1_1_1 = REPO / "benchmarks" / "scenes" / "newton_1-1-1_h0.15_coarse.toml"
+
+
 def coarse_1_1_1(**solver) -> Scene:
-    """The Newton tests' coarse 1:1:1 scene (sy 100 MPa, nu 0.3, 0.15 mm with a 0.05 mm
-    pole, to strain 0.06 in sub-steps of 0.005, MUMPS) with the ``solver`` keys given: the
-    scene `benchmarks/newton_budget.py --coarse` measures, so without the patch zone (the
-    budgets the tests state were measured on that mesh)."""
-    return scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 3},
-            "mesh": {"size": 0.15, "pole_size": 0.05, "patch_refinement": False},
-            "solver": {"max_strain_increment": 0.005, "linear_solver": "mumps", **solver},
-            "output": {"field_interval": 0},
-        }
-    )
+    """The Newton tests' coarse 1:1:1 scene (benchmarks/scenes/newton_1-1-1_h0.15_coarse.toml,
+    which `benchmarks/newton_budget.py --coarse` measures) with the ``solver`` keys given."""
+    data = read_toml(COARSE_1_1_1, "scene file", SceneError)
+    data["solver"].update(solver)
+    return scene_from_dict(data)
 
 
 def on_every_rank(flag) -> bool:
