@@ -71,26 +71,35 @@ SLOW_AT = 0.04
 WRAPPER = """
 import os, sys, time
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver first)
+import sphere_triax.newton as newton
 import sphere_triax.solver as solver
 
 slow_at = float(os.environ["SLOW_AT_STRAIN"])
 pause = float(os.environ["SLOW_PAUSE"])
 marker = os.environ["SLOW_MARKER"]
-residual, solve = solver.ParticleProblem._assemble_residual, solver.ParticleProblem.solve
+residual, solve = newton.NewtonSolver._assemble_residual, solver.ParticleProblem.solve
+solving = []  # the problem whose Newton solve is running (its time says the sub-step)
 
 def slow_residual(self, snes, x, b):
-    if abs(self.scene.loading.strain_at(self.time / self.scene.time_scale()) - slow_at) < 1e-9:
+    problem = solving[-1]
+    strain = problem.scene.loading.strain_at(problem.time / problem.scene.time_scale())
+    if abs(strain - slow_at) < 1e-9:
         open(marker, "a").close()
         time.sleep(pause)
     return residual(self, snes, x, b)
 
 def reporting_solve(self):
-    result = solve(self)
+    solving.append(self)
+    try:
+        result = solve(self)
+    finally:
+        solving.pop()
     if result.interrupted:
         print(f"wrapper: Newton stopped by signal {result.interrupted}", file=sys.stderr)
     return result
 
-solver.ParticleProblem._assemble_residual = slow_residual
+# before any problem is built: SNES keeps the residual callback bound at construction
+newton.NewtonSolver._assemble_residual = slow_residual
 solver.ParticleProblem.solve = reporting_solve
 from sphere_triax.cli import main
 sys.exit(main(sys.argv[1:]))
@@ -506,8 +515,8 @@ def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
     two converged sub-steps (stepping.py); the checkpoint keeps that rate. Uniaxial from
     contact (a force rate that grows like strain^0.5), limited to 1.1, so the control
     shortens most sub-steps: a run stopped by a signal halfway and resumed takes the same
-    sub-steps and ends on the uninterrupted forces (without the saved rate the first
-    sub-step after the resume would be a nominal one)."""
+    sub-steps and ends on the uninterrupted forces (without the saved rate the sub-step
+    after the resume's first would not be capped)."""
     from sphere_triax.scene import scene_from_dict  # noqa: PLC0415
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
@@ -536,3 +545,58 @@ def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
     got = np.array([r.force[2] for r in resumed.records])
     want = np.array([r.force[2] for r in reference.records])
     assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
+def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after):
+    """A checkpoint records the resolved scene with every key of its day. One written
+    before a key with a neutral default existed (here: its scene text without
+    solver.stiffening_limit, the digest made again, as a run of 2026-12-18 wrote it)
+    resumes and ends on the uninterrupted forces; one whose recorded scene differs in a
+    value is refused (not the run asked for)."""
+    from sphere_triax.checkpoint import CheckpointError  # noqa: PLC0415
+    from sphere_triax.run_folder import scene_digest  # noqa: PLC0415
+    from sphere_triax.scene import scene_from_dict  # noqa: PLC0415
+    from sphere_triax.simulation import simulate  # noqa: PLC0415
+
+    scene = scene_from_dict(
+        {
+            "material": {"yield_stress": 100.0, "poisson": 0.3},
+            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.04,
+                        "steps": 2},
+            "mesh": {"size": 0.15, "pole_size": 0.05},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+    reference, _ = simulate(scene)
+    half = signal_after.calls // 2
+
+    def stopped_run(name, edit):
+        """The run stopped halfway, its checkpoint's scene record edited by ``edit``."""
+        out = shared_tmp / name
+        signal_after.calls, signal_after.stop = 0, half
+        stopped, _ = simulate(scene, out)
+        assert stopped.interrupted
+        signal_after.stop = None
+        if MPI.COMM_WORLD.rank == 0:
+            with h5py.File(out / "checkpoint.h5", "r+") as f:
+                text = edit(f.attrs["scene"])
+                f.attrs["scene"], f.attrs["scene_sha256"] = text, scene_digest(text)
+        MPI.COMM_WORLD.barrier()
+        return out
+
+    def without_key(text):
+        lines = text.splitlines(keepends=True)
+        kept = [line for line in lines if not line.startswith("stiffening_limit")]
+        assert len(kept) == len(lines) - 1
+        return "".join(kept)
+
+    out = stopped_run("old", without_key)
+    resumed, _ = simulate(scene, out, resume=True)
+    assert resumed.completed
+    got = np.array([r.force[2] for r in resumed.records])
+    want = np.array([r.force[2] for r in reference.records])
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+
+    out = stopped_run("other", lambda text: text.replace("poisson = 0.3", "poisson = 0.35"))
+    with pytest.raises(CheckpointError, match="another scene"):
+        simulate(scene, out, resume=True)

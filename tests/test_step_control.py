@@ -188,3 +188,20 @@ def test_stiffening_limit_settles_on_the_step_of_its_growth(limit):
         return
     settled = steps[6:-1]
     assert len(settled) > 5 and np.allclose(settled, 0.01 * math.log(limit), rtol=0.01), steps
+
+
+def test_stiffening_limit_stops_at_the_floor():
+    """A force rate that grows e times per 0.001 of strain asks for sub-steps of 0.001
+    ln(1.5) = 4.1e-4, below the floor of 0.01 / 2^2 = 0.0025 (max_cutbacks = 2): after the
+    first two nominal sub-steps (0.01; the second measures the growth) every sub-step is
+    the floor, the rest up to the reported strain aside."""
+    problem = StandIn(
+        scene(final=0.1, steps=1, increment=0.01, max_cutbacks=2, stiffening=1.5),
+        lambda a, b: True,
+    )
+    problem.measurements = StiffeningReadOuts(problem, 0.001)
+    outcome = run_loading(problem)
+    assert outcome.completed, outcome.message
+    steps = np.array([b - a for a, b in problem.tried])
+    assert np.allclose(steps[:2], 0.01)
+    assert len(steps) > 20 and np.allclose(steps[2:-1], 0.0025, rtol=1e-9), steps

@@ -64,6 +64,7 @@ def test_ufl_substeps_match_numpy_along_a_loading_history(substeps):
         G_before = G
         for j in range(1, substeps):
             _, G_before = numpy_return(F0 + j / substeps * (F1 - F0), G_before)
+        assert np.allclose(p.start_metric(), G_before, rtol=0, atol=1e-12)
         tau_np, G = numpy_step(F0, F1, G, substeps)
         assert np.allclose(tau_ufl, tau_np, rtol=0, atol=1e-10 * SY)
         p.G.x.array.reshape(-1, 9)[:] = G.ravel()  # advance the history (numpy's, independent)

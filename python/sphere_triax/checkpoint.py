@@ -38,6 +38,7 @@ from sphere_triax.run_folder import (
     RunFolderError,
     scene_digest,
 )
+from sphere_triax.scene import SceneError, recorded_scene_from_text
 from sphere_triax.solver import ParticleProblem, ProblemState
 from sphere_triax.stepping import LoadingState, StepRecord
 
@@ -230,7 +231,16 @@ def _check_contents(data: dict, problem: ParticleProblem) -> str | None:
     attrs = data["attrs"]
     if attrs.get("format") != CHECKPOINT_FORMAT:
         return f"not a checkpoint of this tool (format {attrs.get('format')!r})"
-    if attrs.get("scene_sha256") != scene_digest(_scene_text(problem)):
+    text = attrs.get("scene")
+    if not isinstance(text, str) or attrs.get("scene_sha256") != scene_digest(text):
+        return "its record of the scene is damaged (text and digest differ)"
+    # compared as scenes, not as text: a checkpoint written before a key existed holds a
+    # scene without it, which reads as run (scene.RECORDED_BEFORE, else the default)
+    try:
+        recorded = recorded_scene_from_text(text)
+    except SceneError as e:
+        return f"its record of the scene cannot be read ({e})"
+    if recorded != problem.scene:
         return "written for another scene than this run's"
     needed = {"nodes": ["keys", "displacement"], "cells": ["keys", "vertices", *problem.history]}
     if problem.u_start is not None:

@@ -1,8 +1,9 @@
 """What a run records of the particle's current state, besides its fields: wall forces and
 penetrations, volume, the free surface and the contact areas.
 
-Each quantity is a compiled functional of the displacement, built once and assembled on
-demand (global values by ``allreduce``, so every rank gets the same number). The contact
+The integrals are compiled functionals of the displacement, built once and assembled on
+demand; the largest penetration is a maximum over the surface nodes. Global values by
+``allreduce``, so every rank gets the same number. The contact
 areas and the free surface's radius measure the truncated-sphere model's assumptions
 (issue 10).
 
