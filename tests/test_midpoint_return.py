@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import coarse_uniaxial
 from material_point import MaterialPoint
 from sphere_triax.material import MIDPOINT_BLEND, J2Plasticity, NeoHookean
-from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
 E, NU, SY = 1.0e4, 0.3, 100.0
@@ -174,16 +174,7 @@ def test_a_midpoint_run_resumes_on_its_uninterrupted_curve(shared_tmp, signal_af
     history: a run stopped by a signal inside its second reported step and resumed from
     its checkpoint ends on the uninterrupted run's forces (a u_start not restored would
     return from the undeformed state, several percent off)."""
-    scene = scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.06,
-                        "steps": 3},
-            "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {"max_strain_increment": 0.01, "return_map": "midpoint"},
-            "output": {"field_interval": 0},
-        }
-    )  # fmt: skip
+    scene = coarse_uniaxial(0.06, 3, max_strain_increment=0.01, return_map="midpoint")
     reference, _ = simulate(scene)
     assert reference.completed
     signal_after.calls, signal_after.stop = 0, signal_after.calls // 2  # halfway through it

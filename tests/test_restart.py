@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import mpirun, mpirun_is_openmpi, signal_ranks
+from conftest import coarse_uniaxial, mpirun, mpirun_is_openmpi, signal_ranks
 from sphere_triax.cli import main
 from sphere_triax.run_folder import can_resume, existing_results
 from sphere_triax.scene import load_scene
@@ -517,19 +517,9 @@ def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
     shortens most sub-steps: a run stopped by a signal halfway and resumed takes the same
     sub-steps and ends on the uninterrupted forces (without the saved rate the sub-step
     after the resume's first would not be capped)."""
-    from sphere_triax.scene import scene_from_dict  # noqa: PLC0415
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
-    scene = scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.04,
-                        "steps": 2},
-            "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {"max_strain_increment": 0.01, "stiffening_limit": 1.1},
-            "output": {"field_interval": 0},
-        }
-    )  # fmt: skip
+    scene = coarse_uniaxial(0.04, 2, max_strain_increment=0.01, stiffening_limit=1.1)
     reference, _ = simulate(scene)
     assert reference.completed
     substeps = [r.substeps for r in reference.records]
@@ -555,18 +545,9 @@ def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after
     value is refused (not the run asked for)."""
     from sphere_triax.checkpoint import CheckpointError  # noqa: PLC0415
     from sphere_triax.run_folder import scene_digest  # noqa: PLC0415
-    from sphere_triax.scene import scene_from_dict  # noqa: PLC0415
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
-    scene = scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.04,
-                        "steps": 2},
-            "mesh": {"size": 0.15, "pole_size": 0.05},
-            "output": {"field_interval": 0},
-        }
-    )  # fmt: skip
+    scene = coarse_uniaxial(0.04, 2)
     reference, _ = simulate(scene)
     half = signal_after.calls // 2
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import coarse_uniaxial
 from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
 from sphere_triax.stepping import INTERVAL_RETRIES
@@ -120,16 +121,7 @@ def test_elastic_scene_has_no_load_step_error(shared_tmp):
 def test_step_floor_stops_a_crawl():
     """With Newton unable to converge (one iteration), the step is halved max_cutbacks times
     and the run stops at the floor with its reason, instead of crawling on."""
-    scene = scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0},
-            "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.02,
-                        "steps": 2},
-            "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {"max_newton_iterations": 1, "max_cutbacks": 3},
-            "output": {"field_interval": 0},
-        }
-    )  # fmt: skip
+    scene = coarse_uniaxial(0.02, 2, max_newton_iterations=1, max_cutbacks=3)
     outcome, problem = simulate(scene)
     assert not outcome.completed
     assert "floor of 3 halvings" in outcome.message
