@@ -10,7 +10,9 @@ sub-step the step doubles back towards the nominal one unless Newton needed more
 its iterations, so one hard sub-step does not slow the rest of the run. A sub-step that
 fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported interval done again at
 half the nominal sub-step (:data:`INTERVAL_RETRIES` times), then stops the run cleanly, with
-every converged step kept: no crawl.
+every converged step kept: no crawl. With ``solver.stiffening_limit`` a converged sub-step
+also caps the next one by the growth of the wall-force rate (the stage-4 onset), before
+Newton fails there.
 """
 
 from __future__ import annotations
