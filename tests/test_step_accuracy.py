@@ -7,6 +7,8 @@ nothing else); the claims tested are the orders and ratios the methods promise."
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -67,6 +69,22 @@ def test_richardson_pair_and_columns(plain):
     assert r.force_error[2] == pytest.approx(est - r.force[2], rel=1e-12)
     reference = 2 * plain[24] - plain[12]
     assert abs(est - reference) < abs(r.force[2] - reference) / 3
+
+
+def test_richardson_run_says_where_its_estimates_end(shared_tmp):
+    """A coarse run that stops (here its first sub-step of 0.02 needs more than 12 Newton
+    iterations, and the scene allows no cut-back) leaves the fine run complete with NaN
+    estimates past the coarse run's last strain, and the fine run's message and run.json
+    say so instead of a bare "completed"."""
+    scene = uniaxial(3, richardson=True, max_newton_iterations=12, max_cutbacks=0)
+    outcome, _ = simulate(scene, shared_tmp / "run")
+    assert outcome.completed and not outcome.companion.completed
+    assert np.all(np.isnan(outcome.records[-1].force_estimate))
+    assert np.isfinite(outcome.records[-1].force).all()
+    summary = json.loads((shared_tmp / "run" / "run.json").read_text())
+    assert summary["status"] == "completed"
+    assert "Richardson estimates only to strain 0:" in summary["message"]
+    assert "twice the sub-step stopped at strain 0 " in summary["message"]
 
 
 def test_substeps_reduce_the_step_error(plain):

@@ -108,6 +108,21 @@ def _attach_estimates(records, coarse: RunOutcome) -> None:
         record.force_error = record.force_estimate - record.force
 
 
+def _with_companion_note(outcome, scene) -> str:
+    """The fine run's message, and where its estimates end when the coarse run stopped
+    before it: the fine run's own forces are complete, its F_*_est are NaN past that
+    strain, and a run.json saying only "completed" would hide it."""
+    coarse = outcome.companion
+    if coarse.completed or coarse.interrupted or not outcome.records:
+        return outcome.message
+    last = coarse.records[-1]
+    strain = scene.loading.strain_at(last.time / scene.time_scale())
+    return (
+        f"{outcome.message}; Richardson estimates only to strain {strain:.6g}: the run at "
+        f"twice the sub-step {coarse.message}"
+    )
+
+
 def _simulate(
     scene,
     out_dir,
@@ -174,6 +189,7 @@ def _simulate(
     if companion is not None:  # collective with the coarse half: called even if interrupted
         outcome.companion = companion()
         _attach_estimates(outcome.records, outcome.companion)
+        outcome.message = _with_companion_note(outcome, scene)
     outcome.timings = dict(problem.timings)  # the companion's problem is not returned
     if writer is not None:
         last = outcome.records[-1]
