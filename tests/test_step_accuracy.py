@@ -87,6 +87,25 @@ def test_richardson_run_says_where_its_estimates_end(shared_tmp):
     assert "twice the sub-step stopped at strain 0 " in summary["message"]
 
 
+def test_a_stopped_companion_s_failed_work_is_counted():
+    """The sweep's cost of that pair (sweep.run_cost) counts the coarse run's failed attempt
+    (12 iterations, one cut-back, after its last record at strain 0), and its time: the
+    front would show the pair cheaper than it was."""
+    from mpi4py import MPI  # noqa: PLC0415
+
+    from sphere_triax.sweep import run_cost  # noqa: PLC0415
+
+    scene = uniaxial(3, richardson=True, max_newton_iterations=12, max_cutbacks=0)
+    outcome, problem = simulate(scene)
+    coarse = outcome.companion
+    assert len(coarse.records) == 1 and coarse.state.failed_iterations == 12
+    cost = run_cost(scene, outcome, problem, 1e3, MPI.COMM_WORLD)
+    fine_failed = sum(r.failed_iterations for r in outcome.records)
+    assert cost["failed_newton_iterations"] == fine_failed + 12
+    assert cost["cutbacks"] == sum(r.cutbacks for r in outcome.records) + 1
+    assert cost["stepping_s"] >= outcome.records[-1].wall_time + coarse.state.wall_time
+
+
 def test_substeps_reduce_the_step_error(plain):
     """Four trial-and-return sub-increments at 3 steps land nearer the converged force than
     the plain 3-step run (they divide the first-order constant, they do not remove it)."""

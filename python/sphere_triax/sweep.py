@@ -673,12 +673,21 @@ def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any
     from sphere_triax import compat
 
     runs = [outcome] + ([outcome.companion] if outcome.companion is not None else [])
-    its = [sum(r.newton_iterations for r in o.records) for o in runs]
+
+    def counted(o, key):
+        """Summed over the records, and the work after the last one (a stopped or
+        interrupted run's last interval, in its final state)."""
+        after = getattr(o.state, key) if o.state is not None else 0
+        return sum(getattr(r, key) for r in o.records) + after
+
+    its = [counted(o, "newton_iterations") for o in runs]
     timings = {
         k: comm.allreduce(sum(o.timings.get(k, 0.0) for o in runs), op=MPI.MAX)
         for k in ("residual", "jacobian", "snes", "history")
     }
-    stepping = comm.allreduce(sum(o.records[-1].wall_time for o in runs), op=MPI.MAX)
+    # the final state's elapsed time: a run that stopped also spent its failed attempts
+    stepping = sum(o.state.wall_time if o.state else o.records[-1].wall_time for o in runs)
+    stepping = comm.allreduce(stepping, op=MPI.MAX)
     wall = comm.allreduce(wall, op=MPI.MAX)
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
     assembly = timings["jacobian"] + timings["residual"]
@@ -691,10 +700,10 @@ def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any
         "setup_s": wall - stepping,
         "newton_iterations": sum(its),
         "newton_iterations_per_run": its,
-        "substeps": sum(r.substeps for o in runs for r in o.records),
-        "cutbacks": sum(r.cutbacks for o in runs for r in o.records),
+        "substeps": sum(counted(o, "substeps") for o in runs),
+        "cutbacks": sum(counted(o, "cutbacks") for o in runs),
         # Newton iterations not kept: failed attempts, sub-steps a retry redid (stepping.py)
-        "failed_newton_iterations": sum(r.failed_iterations for o in runs for r in o.records),
+        "failed_newton_iterations": sum(counted(o, "failed_iterations") for o in runs),
         "timings_s": timings,
         "assembly_s": assembly,
         "linear_solve_s": timings["snes"] - assembly,
