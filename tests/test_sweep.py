@@ -800,3 +800,51 @@ def test_a_stopped_run_shows_no_per_iteration_cost():
     assert row.errors[0] == pytest.approx(10.0 / 10.5 - 1.0)
     assert np.isnan(row.errors[1]) and row.max_error is None
     assert row.note == "stopped at strain 0.07"
+
+
+def _alive_with(text: str) -> list[int]:
+    """Process ids whose command line mentions ``text``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            with contextlib.suppress(OSError):
+                if text in (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode():
+                    found.append(int(proc.name))
+    return found
+
+
+@serial_only
+def test_sigterm_to_a_sweep_stops_its_run_too(tmp_path):
+    """SIGTERM to `sphere-triax study` while a run is in progress: the run's process ends
+    with it (before this, a killed sweep left its run going, and the run finished beside
+    the next sweep, timed on shared cores), the sweep exits 143 with one line saying so,
+    and the same command then completes the sweep."""
+    import signal
+    import time
+
+    (tmp_path / "tiny.toml").write_text(TINY.split("[[point]]\nname")[0])
+    out = tmp_path / "out"
+    cmd = [
+        str(VENV_BIN / "sphere-triax"),
+        "study",
+        str(tmp_path / "tiny.toml"),
+        "--out",
+        str(out),
+        "-q",
+    ]
+    study = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    for line in study.stdout:
+        lines.append(line)
+        if line.rstrip().endswith(": running ..."):
+            break
+    time.sleep(1.0)  # the worker is inside its run
+    assert _alive_with(str(out / "runs")), "no worker process found"
+    study.send_signal(signal.SIGTERM)
+    rest, err = study.communicate(timeout=120)
+    assert study.returncode == 143, err
+    assert "stopped by SIGTERM (the same command continues)" in rest.splitlines()[-1]
+    assert not _alive_with(str(out / "runs"))
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "2 of 2 runs of the sweep completed" in again.stdout.splitlines()[-1]

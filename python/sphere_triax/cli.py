@@ -402,25 +402,35 @@ def _sweep(args, comm) -> int:
             )
         print(f"{len(runs)} runs selected; ~{todo / 3600:.2f} h estimated for those to run")
         return 0
-    progress = run_sweep(
-        args.out,
-        runs,
-        args.np,
-        echo=lambda s: print(s, flush=True),
-        warm_up=not args.no_warm_up,
-        kept=args.results,
-    )
+    from sphere_triax import interrupt
+
+    with interrupt.handling():
+        progress = run_sweep(
+            args.out,
+            runs,
+            args.np,
+            echo=lambda s: print(s, flush=True),
+            warm_up=not args.no_warm_up,
+            kept=args.results,
+        )
     command = "sphere-triax " + shlex.join(args.argv)
     front, text = write_front(sweep, args.out, command, args.results)
     if not args.quiet:
         print(text, end="")
     done = sum(res.completed for res in front.runs.values())
     where = f" (copied to {args.results})" if args.results else ""
-    print(
-        f"sweep: {len(progress.ran)} runs made, {len(progress.skipped)} done earlier, "
-        f"{len(progress.failed)} did not complete; {done} of {len(front.runs)} runs of the "
-        f"sweep completed; front in {args.out}/front.md, front.png{where}"
+    stopped = (
+        f"stopped by {interrupt.name(progress.interrupted)} (the same command continues); "
+        if progress.interrupted
+        else ""
     )
+    print(
+        f"sweep: {stopped}{len(progress.ran)} runs made, {len(progress.skipped)} done "
+        f"earlier, {len(progress.failed)} did not complete; {done} of {len(front.runs)} runs "
+        f"of the sweep completed; front in {args.out}/front.md, front.png{where}"
+    )
+    if progress.interrupted:
+        return interrupt.exit_status(progress.interrupted)
     return EXIT_FAILURE if progress.failed else 0
 
 

@@ -53,6 +53,7 @@ import os
 import platform
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -61,6 +62,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sphere_triax import interrupt
 from sphere_triax.files import atomic_write_text, read_toml, umask_mode
 from sphere_triax.scene import (
     Scene,
@@ -554,6 +556,30 @@ class SweepProgress:
     ran: list[str] = dataclasses.field(default_factory=list)
     skipped: list[str] = dataclasses.field(default_factory=list)
     failed: list[str] = dataclasses.field(default_factory=list)
+    #: the SIGINT/SIGTERM/SIGUSR1 that stopped the sweep (0 = none); its run was stopped too
+    interrupted: int = 0
+
+
+def run_child(cmd: list[str], log) -> int:
+    """Run one worker (or its mpirun) and return its exit status. Under
+    interrupt.handling(), a signal to the sweep is passed on to it as SIGTERM, and the
+    sweep waits for it: a run never outlives the sweep that started it. The child has a
+    session of its own, so a terminal's Ctrl-C reaches it only through here, once."""
+    proc = subprocess.Popen(
+        cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True
+    )
+    try:
+        while True:
+            try:
+                return proc.wait(timeout=0.2)
+            except subprocess.TimeoutExpired:
+                if interrupt.requested():
+                    proc.send_signal(signal.SIGTERM)
+                    return proc.wait()
+    finally:
+        if proc.poll() is None:  # an exception here (a second signal ends us at once)
+            proc.kill()
+            proc.wait()
 
 
 def warm_up_scene(scene: Scene) -> Scene:
@@ -593,9 +619,7 @@ def _warm_up(out: Path, scene: Scene, np: int) -> bool:
     try:
         atomic_write_text(folder / INPUT, scene_to_toml(scene))
         with open(folder / LOG, "w") as log:
-            cmd = worker_command(folder, np)
-            code = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
-        return code.returncode == 0
+            return run_child(worker_command(folder, np), log) == 0
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
@@ -611,10 +635,14 @@ def run_sweep(
     """Run every run not done yet, one process each, one after the other (timings are
     only comparable when nothing else runs); with ``warm_up``, a tiny run of the same
     forms first for each kind of run (see :func:`warm_up_scene`), untimed. With ``kept``
-    (RESULTS), a run kept completed there is done, and each finished run is kept there."""
+    (RESULTS), a run kept completed there is done, and each finished run is kept there.
+    A signal (caught by the caller's interrupt.handling()) stops the run in progress and
+    the sweep; the same call runs that run again."""
     progress = SweepProgress()
     warmed: set[str] = set()
     for run in runs:
+        if interrupt.requested():
+            break
         folder = Path(out) / run.folder
         if is_done(out, run, kept):
             progress.skipped.append(run.name)
@@ -633,9 +661,10 @@ def run_sweep(
         atomic_write_text(folder / INPUT, scene_to_toml(run.scene))
         echo(f"{run.name}: running ...")
         with open(folder / LOG, "w") as log:
-            code = subprocess.run(
-                worker_command(folder, np), stdin=subprocess.DEVNULL, stdout=log, stderr=log
-            ).returncode
+            code = run_child(worker_command(folder, np), log)
+        if interrupt.requested():
+            echo(f"{run.name}: stopped by {interrupt.name(interrupt.requested())}")
+            break
         cost = run_state(out, run)
         progress.ran.append(run.name)
         if kept is not None and cost is not None:
@@ -649,6 +678,7 @@ def run_sweep(
             progress.failed.append(run.name)
             why = cost["message"] if cost else f"exit status {code}"
             echo(f"{run.name}: did not complete ({why}); see {folder / LOG}")
+    progress.interrupted = interrupt.requested()
     return progress
 
 
