@@ -662,10 +662,11 @@ def run_sweep(
         echo(f"{run.name}: running ...")
         with open(folder / LOG, "w") as log:
             code = run_child(worker_command(folder, np), log)
-        if interrupt.requested():
-            echo(f"{run.name}: stopped by {interrupt.name(interrupt.requested())}")
-            break
         cost = run_state(out, run)
+        signum = interrupt.requested()
+        if signum and (cost is None or cost["status"] != "completed"):
+            echo(f"{run.name}: stopped by {interrupt.name(signum)}")
+            break  # a run that completed as the signal came is kept below, as any other
         progress.ran.append(run.name)
         if kept is not None and cost is not None:
             keep_run(out, kept, run)
