@@ -21,6 +21,7 @@ import numpy as np
 from sphere_triax.analysis.geometric_hardness import fit_geometric_hardness, geometric_response
 from sphere_triax.analysis.hardness_fit import fit_hardness, fit_points, predict_forces
 from sphere_triax.analysis.runs import collect_runs
+from sphere_triax.files import atomic_append_text
 
 
 def held_out(mat, i):
@@ -72,8 +73,9 @@ def main():
         print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
     if args.out:
-        with args.out.open("a") as f:
-            f.write(f"\nCommand: `.venv/bin/python {' '.join(sys.argv)}`\n\n{text}")
+        atomic_append_text(
+            args.out, f"\nCommand: `.venv/bin/python {' '.join(sys.argv)}`\n\n{text}"
+        )
 
 
 if __name__ == "__main__":

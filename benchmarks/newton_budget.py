@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
-from sphere_triax.files import read_toml
+from sphere_triax.files import atomic_append_text, read_toml
 from sphere_triax.scene import SceneError, scene_from_dict
 from sphere_triax.simulation import simulate
 
@@ -179,8 +179,7 @@ def main():
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
-    with args.out.open("a") as f:
-        f.write("\n".join(text) + "\n")
+    atomic_append_text(args.out, "\n".join(text) + "\n")
 
 
 if __name__ == "__main__":

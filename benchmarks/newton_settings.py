@@ -8,9 +8,9 @@ with ``-p`` PETSc options on top of the defaults:
 - 1:1:1, 0.1 mm with 0.025 mm at the poles, 8 steps to strain 0.04 (first yield, contact
   growth and the first coalescence: where the iterations go).
 
-Writes benchmarks/results/newton.md: total and per-step Newton iterations, wall time and
-the last force against the default run's (so a setting that converges to a different
-answer shows).
+Appends a dated section to benchmarks/results/newton.md (which holds other sections too):
+total and per-step Newton iterations, wall time and the last force against the default
+run's (so a setting that converges to a different answer shows).
 
     .venv/bin/python benchmarks/newton_settings.py
 """
@@ -25,6 +25,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from sphere_triax.files import atomic_append_text
 
 HERE = Path(__file__).resolve().parent
 SCENES = {
@@ -81,19 +83,20 @@ def run(scene_file: Path, out: Path, options: list[str]) -> dict:
 
 
 def main() -> None:
+    results = HERE / "results" / "newton.md"
     lines = [
-        "# Newton settings and iteration counts\n\n",
-        f"Machine: {platform.machine()} {platform.node()}, {os.cpu_count()} cores; "
-        f"{time.strftime('%Y-%m-%d')}. Command: `.venv/bin/python benchmarks/newton_settings.py`"
-        " (one process per run; wall times only indicative on a shared machine, iteration "
-        "counts exact).\n\n",
+        "" if results.exists() else "# Newton settings and iteration counts\n",
+        f"\n## Settings compared, {time.strftime('%Y-%m-%d')}\n\n",
+        f"Machine: {platform.machine()} {platform.node()}, {os.cpu_count()} cores. Command: "
+        "`.venv/bin/python benchmarks/newton_settings.py` (one process per run; wall times "
+        "only indicative on a shared machine, iteration counts exact).\n\n",
     ]
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in SCENES.items():
             scene_file = Path(tmp) / f"{name.replace(':', '-')}.toml"
             scene_file.write_text(text)
             lines += [
-                f"## {name}\n\n",
+                f"### {name}\n\n",
                 "| setting | Newton its | per reported step | wall s | last force / default |\n",
                 "|---|---|---|---|---|\n",
             ]
@@ -108,7 +111,7 @@ def main() -> None:
                 )
                 print(lines[-1], end="", flush=True)
             lines.append("\n")
-    (HERE / "results" / "newton.md").write_text("".join(lines))
+    atomic_append_text(results, "".join(lines))  # the file holds other sections too
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from sphere_triax.files import atomic_append_text
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
@@ -71,22 +72,21 @@ def main():
             if comm.rank == 0:
                 print(rows[-1], flush=True)
     if comm.rank == 0:
-        head = not RESULTS.exists()
-        with RESULTS.open("a") as f:
-            if head:
-                f.write(
-                    "| loading | size mm | degree | d strain | cells | dofs | "
-                    + " | ".join(f"F({e})" for e in REPORT)
-                    + " | wall s | Newton its/step | status |\n"
-                    + "|---" * 14
-                    + "|\n"
-                )
-            f.write(
-                f"<!-- {time.strftime('%Y-%m-%d')} {platform.node()} "
-                f"{platform.processor() or platform.machine()}, {comm.size} MPI process(es): "
-                f"python benchmarks/plastic_convergence.py {' '.join(sys.argv[1:])} -->\n"
-            )
-            f.write("\n".join(rows) + "\n")
+        head = "" if RESULTS.exists() else (
+            "| loading | size mm | degree | d strain | cells | dofs | "
+            + " | ".join(f"F({e})" for e in REPORT)
+            + " | wall s | Newton its/step | status |\n"
+            + "|---" * 14
+            + "|\n"
+        )  # fmt: skip
+        atomic_append_text(
+            RESULTS,
+            head + f"<!-- {time.strftime('%Y-%m-%d')} {platform.node()} "
+            f"{platform.processor() or platform.machine()}, {comm.size} MPI process(es): "
+            f"python benchmarks/plastic_convergence.py {' '.join(sys.argv[1:])} -->\n"
+            + "\n".join(rows)
+            + "\n",
+        )
 
 
 if __name__ == "__main__":

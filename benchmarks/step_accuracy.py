@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
+from sphere_triax.files import atomic_append_text
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
@@ -111,12 +112,9 @@ def main():
     ]
     for warm in ({}, {"constitutive_substeps": 4}, {"return_map": "midpoint"}):  # compile
         simulate(scene("uniaxial", 2, size, pole, warm))
-    out = RESULTS.open("a")
 
-    def emit(text):
+    def emit(text):  # the section goes into RESULTS whole, at the end
         lines.append(text)
-        out.write(text)
-        out.flush()
         print(text, end="", flush=True)
 
     emit(lines.pop())
@@ -163,7 +161,7 @@ def main():
                 + " / ".join(observed_orders(m1, m2, m4))
                 + "\n"
             )
-    out.close()
+    atomic_append_text(RESULTS, "".join(lines))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
+from sphere_triax.files import atomic_append_text
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
@@ -99,8 +100,7 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|---|",
         *lines,
     ]
-    with args.out.open("a") as f:
-        f.write("\n".join(text) + "\n")
+    atomic_append_text(args.out, "\n".join(text) + "\n")
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from mpi4py import MPI
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
 from sphere_triax.analysis.table1 import PAPER_TABLE1, table1
+from sphere_triax.files import atomic_append_text
 from sphere_triax.simulation import simulate
 from sphere_triax.study import is_done, study_scenes
 
@@ -72,8 +73,7 @@ def main():
         f"\nRun time: kirchhoff {times['kirchhoff']:.0f} s, cauchy {times['cauchy']:.0f} s "
         "(0 s = all runs found completed in the output folder).\n"
     )
-    with RESULTS.open("a") as f:
-        f.writelines(lines)
+    atomic_append_text(RESULTS, "".join(lines))
     print("".join(lines))
 
 

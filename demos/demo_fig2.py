@@ -34,6 +34,7 @@ from sphere_triax.analysis.truncated_sphere import (
     coalescence_force,
     elastic_asymptote_force,
 )
+from sphere_triax.files import atomic_savefig
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 
@@ -109,7 +110,7 @@ def plot(out: Path) -> None:
         ax.grid(alpha=0.3)
     ax_a.set_ylim(0, 150)
     fig.tight_layout()
-    fig.savefig(out / "fig2.png", dpi=120)
+    atomic_savefig(fig, out / "fig2.png", dpi=120)
 
 
 def main() -> None:

@@ -6,14 +6,19 @@ from __future__ import annotations
 import pytest
 from dolfinx import fem
 
-from sphere_triax.estimate import DOF_LIMIT, estimate, load_substeps
+from sphere_triax.estimate import DOF_LIMIT, NODES_PER_CELL, estimate, load_substeps
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
+
+
+UNIFORM = {"patch_refinement": False}  # with pole_size = size: one cell size throughout
 
 
 @pytest.mark.parametrize(
     "mesh,walls",
     [
+        ({"size": 0.1, "pole_size": 0.1, **UNIFORM}, "xyz"),
+        ({"size": 0.07, "pole_size": 0.07, "degree": 1, **UNIFORM}, "xyz"),
         ({"size": 0.1}, "xyz"),
         ({"size": 0.07, "degree": 1}, "xyz"),
         ({"size": 0.1, "pole_size": 0.02}, "xyz"),
@@ -23,9 +28,9 @@ from sphere_triax.scene import scene_from_dict
     ],
 )
 def test_cells_and_dofs_within_the_stated_error(mesh, walls):
-    """The module states cells within -36 %/+17 % of real meshes (pole-refined or not) and
-    dofs within 2.5 % of the node count for the real cell count; 40 % and 25 % here (the
-    dofs also carry the cells' error)."""
+    """The module states cells within -36 %/+17 % of real meshes (pole-refined or not), and
+    dofs from the real cell count within 2.5 % on uniform meshes and from 14 % low to 2.5 %
+    high on refined ones: each is held to that."""
     scene = scene_from_dict(
         {"loading": {"walls": list(walls), "rates": [1.0 * (a in walls) for a in "xyz"]},
          "mesh": mesh}
@@ -34,8 +39,12 @@ def test_cells_and_dofs_within_the_stated_error(mesh, walls):
     V = fem.functionspace(octant.mesh, ("Lagrange", scene.mesh.degree, (3,)))
     dofs = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
     est = estimate(scene)
-    assert abs(est.cells / octant.num_cells - 1) < 0.40, (est.cells, octant.num_cells)
-    assert abs(est.dofs / dofs - 1) < 0.40, (est.dofs, dofs)
+    assert 0.64 <= est.cells / octant.num_cells <= 1.17, (est.cells, octant.num_cells)
+    a, b = NODES_PER_CELL[scene.mesh.degree]
+    cells = octant.num_cells
+    ratio = 3.0 * (a * cells + b * cells ** (2 / 3)) / dofs
+    low = 0.975 if mesh.get("pole_size") == mesh["size"] else 0.86
+    assert low <= ratio <= 1.025, (ratio, dofs)
 
 
 def test_load_substeps_by_hand():

@@ -131,6 +131,11 @@ CASES = [
         ("solver.petsc_options.-snes_monitor", "leading '-'"),
     ),
     (
+        "petsc-key-quote",  # it would break the resolved scene.toml, which --resume reads
+        *_scene("[solver.petsc_options]\n'snes_a\"b' = 1"),
+        ("solver.petsc_options.snes_a\"b", "not a PETSc option name"),
+    ),
+    (
         "petsc-key-family",
         *_scene("[solver.petsc_options]\nsnse_max_it = 3"),
         ("solver.petsc_options.snse_max_it", "unknown PETSc option family"),

@@ -52,12 +52,21 @@ def test_symmetric_tangent_is_the_symmetric_part_and_factorised_as_ldlt(runs):
     J.zeroEntries()
     fem.petsc.assemble_matrix(J, problem.jacobian, problem.bcs)
     J.assemble()
-    half = J.copy()
-    half.axpy(1.0, J.transpose(), structure=J.Structure.DIFFERENT_NONZERO_PATTERN)
-    half.scale(0.5)
-    diff = half.copy()
-    diff.axpy(-1.0, A, structure=A.Structure.DIFFERENT_NONZERO_PATTERN)
-    assert _frobenius(diff) <= 1e-14 * _frobenius(A)
+    # y.A x = (y.J x + x.J y) / 2 for random x, y: matrix-vector products only, apart
+    # from the transpose-and-add the solver uses to form A
+    rng = np.random.default_rng(7 + A.getComm().getRank())
+    x, y = A.createVecRight(), A.createVecRight()
+    Ax, Jx, Jy = A.createVecLeft(), A.createVecLeft(), A.createVecLeft()
+    for _ in range(3):
+        for v in (x, y):
+            v.setArray(rng.standard_normal(v.getLocalSize()))
+        A.mult(x, Ax)
+        J.mult(x, Jx)
+        J.mult(y, Jy)
+        expected = 0.5 * (y.dot(Jx) + x.dot(Jy))
+        scale = _frobenius(A) * x.norm() * y.norm()
+        assert abs(y.dot(Ax) - expected) <= 1e-13 * scale
+        assert abs(y.dot(Jx) - x.dot(Jy)) > 1e-10 * scale  # J itself is not symmetric
     skew = A.copy()
     skew.axpy(-1.0, A.transpose(), structure=A.Structure.DIFFERENT_NONZERO_PATTERN)
     assert _frobenius(skew) == 0.0  # exactly symmetric: (a + b) / 2 = (b + a) / 2

@@ -12,7 +12,9 @@ them are in benchmarks/results/estimate.md (``benchmarks/estimate_calibration.py
   and patch zones of Scene.size_zones) is integrated over the part of the octant it
   reaches. Within -36 %/+17 % of 16 real meshes; 0.97-1.07 of the 8 with patch zones.
 - dofs: 3 x nodes, nodes = a_k cells + b_k cells^(2/3) for Lagrange degree k (volume and
-  surface nodes); within 2.5 %.
+  surface nodes); from the real cell count, within 2.5 % on uniform meshes, and 14 % (P1),
+  8 % (P2), 6 % (P3) low at most on the pole-refined meshes of estimate.md, whose refined
+  zones sit at the surface.
 - memory (all processes together): a base of the Python, DOLFINx and PETSc libraries plus
   MUMPS's factor, which grows like dofs^(4/3) for 3-D meshes; fitted to 1.3k-10k dofs, so
   far beyond that it is an extrapolation (to a factor of ~2).

@@ -80,6 +80,14 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return path
 
 
+def atomic_append_text(path: str | Path, text: str) -> Path:
+    """Append ``text`` to ``path`` (a results file that holds earlier sections) by writing
+    the whole new file beside it and renaming: a killed run leaves the old file whole."""
+    path = Path(path)
+    old = path.read_text() if path.exists() else ""
+    return atomic_write_text(path, old + text)
+
+
 def atomic_savefig(fig, path: str | Path, dpi: int = 150) -> Path:
     """Save a matplotlib figure as :func:`atomic_write_text` writes text (temp + rename,
     umask-honouring mode)."""

@@ -355,8 +355,9 @@ def check_petsc_option_name(key: str, where: str) -> None:
     word, and a known family, so that a typo fails here instead of being ignored."""
     if key.startswith("-"):
         _fail(where, f"write the option without the leading '-' (e.g. {key.lstrip('-')!r})")
-    if not key or any(c.isspace() for c in key) or not key.isascii():
-        _fail(where, f"not a PETSc option name: {key!r}")
+    # letters, digits and '_' only: the resolved scene.toml writes the name as a bare key
+    if not key or not all(c.isascii() and (c.isalnum() or c == "_") for c in key):
+        _fail(where, f"not a PETSc option name (letters, digits and '_'): {key!r}")
     root = key.split("_", 1)[0]
     if root not in PETSC_OPTION_ROOTS:
         _fail(

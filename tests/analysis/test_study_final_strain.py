@@ -1,38 +1,41 @@
-"""The study's final strains cover the fitted range of every run (sphere_triax.study)."""
+"""The study's final strains cover the fitted range of every run (sphere_triax.study),
+against the model's impingement strain from the independent implementation
+(independent_model.py, no package code)."""
 
-import numpy as np
+import functools
+
+import independent_model as ref
 import pytest
 
-from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.study import LOADINGS, MATERIALS, MAX_FINAL_STRAIN, PRESETS, final_strain
 
-R0 = 0.5
+R0, YOUNG = 0.5, 1.0e4
 
 
-def impingement_strain(rates, H, kappa):
-    """First strain on a 1e-4 grid at which the model is invalid along the loading."""
-    s = np.arange(1, 5001) * 1e-4
-    d = np.outer(s, np.asarray(rates, float) / max(rates)) * R0
-    invalid = np.flatnonzero(~wall_response(d, [True] * 3, R0, H, kappa).valid)
-    assert invalid.size, rates
-    return s[invalid[0]]
+@functools.cache
+def impingement_strain(rates, H, nu):
+    """First impingement on the proportional path, by bisection to 1e-13 (independent)."""
+    kappa = YOUNG / (3.0 * (1.0 - 2.0 * nu))
+    s = ref.impingement_strain(rates, (1, 1, 1), R0, H, kappa, s_hi=MAX_FINAL_STRAIN)
+    assert s is not None, (rates, H, nu)  # every Table 1 loading impinges below 0.3
+    return s
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))
-def test_every_run_reaches_past_the_model_limit(preset):
+def test_every_run_reaches_one_step_past_the_model_limit(preset):
     # The fit uses every step before the model's impingement at the fitted H.  Fitted H lie in
     # 1.69-1.79 sy (benchmarks/results/table1_presets.md; the paper's 1.75-1.84 sy) and the
     # impingement strain grows with H, so a run must end beyond the limit at 2.0 sy -- else its
     # last steps before the limit are missing from the fit (1:0.5:0.5 stopped at 0.24 against a
-    # limit of 0.27-0.28).
+    # limit of 0.27-0.28) -- and by one reported step, not more (the runs cost time).
     step = PRESETS[preset].strain_step
     for sy, nu in MATERIALS:
-        kappa = float(bulk_modulus(1e4, nu))
         for rates in LOADINGS:
             end = final_strain(rates, sy, nu, step)
-            limit = impingement_strain(rates, 2.0 * sy, kappa)
-            assert end >= limit, (preset, sy, nu, rates, end, limit)
-            assert end <= MAX_FINAL_STRAIN + 1e-12
+            limit = impingement_strain(rates, 2.0 * sy, nu)
+            assert limit < end <= MAX_FINAL_STRAIN + 1e-12, (preset, sy, nu, rates, end, limit)
+            # the study finds the limit on a 0.001 grid, then goes to the next step past it
+            assert end <= limit + step + 0.001 + 1e-12, (preset, sy, nu, rates, end, limit)
 
 
 def test_uniaxial_scenes_hook():
