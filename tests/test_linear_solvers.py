@@ -11,8 +11,9 @@ from sphere_triax.simulation import simulate
 
 
 def test_gamg_matches_mumps():
-    """Both solve the same Newton systems: the forces agree to the Newton tolerance
-    (rtol 1e-10; GMRES to 1e-10 relative) - 1e-7 relative leaves room for the inexact
+    """Both solve the same Newton systems: the forces agree to what Newton's tolerance
+    leaves (the defaults: snes_atol 1e-6 N, snes_rtol 1e-8, which move forces of ~10 N by
+    ~1e-9 relative; GMRES to ksp_rtol 1e-10) - 1e-7 relative leaves room for the inexact
     linear solves changing the iterates, not the converged answer."""
     forces = {}
     for ls in ("mumps", "gamg"):

@@ -221,8 +221,8 @@ def test_the_killed_run_left_consistent_files(workspace):
     with h5py.File(killed / "curves.h5") as f:
         rows_h5, status = f["step"].size, f.attrs["status"]
     assert status == "running"
-    assert rows_csv == rows_h5 == 4  # steps 0-3: the kill came inside step 4
-    assert rows_csv <= rows_h5  # curves.csv is never ahead of curves.h5
+    # steps 0-3 in both (the kill came inside step 4): curves.csv is never ahead of curves.h5
+    assert rows_csv == rows_h5 == 4
     with h5py.File(killed / "checkpoint.h5") as f:
         checkpoint_step = json.loads(f["records"][()].tobytes())[-1]["step"]
     assert checkpoint_step in (0, 2)  # every 2nd step (0 if the cost budget skipped 2)

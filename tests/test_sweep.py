@@ -848,3 +848,23 @@ def test_sigterm_to_a_sweep_stops_its_run_too(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     assert "2 of 2 runs of the sweep completed" in again.stdout.splitlines()[-1]
+
+
+def test_the_fit_table_front_md_names_is_copied_with_the_front(tmp_path):
+    """front.md points at fit/table1/table1.md: with --results, it goes there beside the
+    front (the large table1.json does not), and only once the fit has written it."""
+    from sphere_triax.front import FIT_TABLE, OUTPUTS, copy_outputs
+
+    out, results = tmp_path / "out", tmp_path / "results"
+    out.mkdir()
+    for name in OUTPUTS:
+        (out / name).write_text(name)
+    copy_outputs(out, results)
+    assert sorted(p.name for p in results.rglob("*") if p.is_file()) == sorted(OUTPUTS)
+    (out / FIT_TABLE).parent.mkdir(parents=True)
+    (out / FIT_TABLE).write_text("H = 185 MPa")
+    (out / FIT_TABLE).with_suffix(".json").write_text("{}")
+    copy_outputs(out, results)
+    assert (results / FIT_TABLE).read_text() == "H = 185 MPa"
+    assert not (results / FIT_TABLE).with_suffix(".json").exists()
+    assert not [p for p in results.rglob(".*")], "a temporary file was left"

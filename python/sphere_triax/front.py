@@ -52,6 +52,7 @@ from sphere_triax.scene import Scene
 from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, finished_run, keep_run
 
 OUTPUTS = ("front.md", "front.json", "front.png")
+FIT_TABLE = "fit/table1/table1.md"  # the [fit] hardness table (table1.json stays in DIR)
 STATUS_MISSING = "not run"
 
 
@@ -505,7 +506,7 @@ def fit_hardness(sweep: Sweep, out: Path, kept: Path | None = None) -> HardnessF
     how = (
         f"H = {table.fit.H:.1f} MPa (bootstrap {lo:.1f}-{hi:.1f} MPa, RMS {table.fit.rms:.2f} N) "
         f"over {', '.join(r.loading for r in sweep.fit_runs)} at the settings of point "
-        f"{sweep.fit_point} (fit/table1/table1.md)"
+        f"{sweep.fit_point} ({FIT_TABLE})"
     )
     return HardnessFitSummary(table.fit.H, how)
 
@@ -826,15 +827,35 @@ def write_front(sweep: Sweep, out: Path, command: str, results: Path | None = No
     atomic_write_text(out / "front.json", json.dumps(data, indent=2) + "\n")
     plot_front(front, out / "front.png")
     if results is not None:
-        results = Path(results)
-        results.mkdir(parents=True, exist_ok=True)
-        for name in OUTPUTS:
-            fd, tmp = tempfile.mkstemp(dir=results, prefix=f".{name}.", suffix=".tmp")
-            os.close(fd)
-            shutil.copyfile(out / name, tmp)
-            os.chmod(tmp, umask_mode())
-            os.replace(tmp, results / name)
+        copy_outputs(out, Path(results))
     return front, text
 
 
-__all__ = ["COST", "Front", "build_front", "pareto_mask", "plot_front", "write_front"]
+def copy_outputs(out: Path, results: Path) -> None:
+    """OUTPUTS, and the fit's table (FIT_TABLE) once the fit has run, from ``out`` into
+    ``results``, each under a temporary name first (front.md names the fit's table)."""
+    for name in (*OUTPUTS, FIT_TABLE):
+        if name == FIT_TABLE and not (out / name).exists():
+            continue
+        target = results / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            shutil.copyfile(out / name, tmp)
+            os.chmod(tmp, umask_mode())
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+__all__ = [
+    "COST",
+    "Front",
+    "build_front",
+    "copy_outputs",
+    "pareto_mask",
+    "plot_front",
+    "write_front",
+]

@@ -332,7 +332,8 @@ class RunWriter:
     def write_checkpoint(self, loading, records, final: bool = False) -> None:
         """The restart file, every ``checkpoint_interval`` reported steps, but not before
         the run has worked 1 / CHECKPOINT_BUDGET times as long as the last checkpoint took
-        (so checkpoints never cost more than that share of the run, however cheap a step);
+        (so checkpoints cost about that share of the run, however cheap a step: the step-0
+        and final ones come on top, benchmarks/results/checkpoint.md);
         ``final``: now. Collective: the state is gathered to rank 0, which writes it."""
         interval = self.scene.output.checkpoint_interval
         if self._checkpoints is None or loading is None:
