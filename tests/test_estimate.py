@@ -10,7 +10,6 @@ from sphere_triax.estimate import DOF_LIMIT, NODES_PER_CELL, estimate, load_subs
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 
-
 UNIFORM = {"patch_refinement": False}  # with pole_size = size: one cell size throughout
 
 

@@ -133,7 +133,7 @@ CASES = [
     (
         "petsc-key-quote",  # it would break the resolved scene.toml, which --resume reads
         *_scene("[solver.petsc_options]\n'snes_a\"b' = 1"),
-        ("solver.petsc_options.snes_a\"b", "not a PETSc option name"),
+        ('solver.petsc_options.snes_a"b', "not a PETSc option name"),
     ),
     (
         "petsc-key-family",
