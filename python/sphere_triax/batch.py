@@ -833,9 +833,9 @@ def _serve(ctrl, coordinator: Coordinator, remote_groups: int, main_done) -> Non
 def _patient_jit() -> None:
     """Let FFCx wait JIT_WAIT_S for a form another group is compiling (see JIT_WAIT_S).
     A user's dolfinx_jit_options.json still takes priority."""
-    import dolfinx.jit  # noqa: PLC0415
+    from sphere_triax import compat  # noqa: PLC0415
 
-    options = getattr(dolfinx.jit, "DOLFINX_DEFAULT_JIT_OPTIONS", {})
+    options = compat.default_jit_options()
     if "timeout" in options and options["timeout"][0] < JIT_WAIT_S:
         options["timeout"] = (JIT_WAIT_S, options["timeout"][1])
 

@@ -65,3 +65,11 @@ def geometry_dofmap(mesh) -> np.ndarray:
     if maps is None:
         return np.asarray(mesh.geometry.dofmap)
     return np.asarray(maps(0) if callable(maps) else maps[0])
+
+
+def default_jit_options() -> dict:
+    """DOLFINx's default JIT options, as a dict that changes them ({} where a version keeps
+    them elsewhere: then there is nothing to change)."""
+    import dolfinx.jit  # noqa: PLC0415
+
+    return getattr(dolfinx.jit, "DOLFINX_DEFAULT_JIT_OPTIONS", {})
