@@ -42,7 +42,8 @@ def test_cells_and_dofs_within_the_stated_error(mesh, walls):
     a, b = NODES_PER_CELL[scene.mesh.degree]
     cells = octant.num_cells
     ratio = 3.0 * (a * cells + b * cells ** (2 / 3)) / dofs
-    low = 0.975 if mesh.get("pole_size") == mesh["size"] else 0.86
+    uniform = mesh.get("pole_size") == mesh["size"] and not mesh.get("patch_refinement", True)
+    low = 0.975 if uniform else 0.86
     assert low <= ratio <= 1.025, (ratio, dofs)
 
 

@@ -3,7 +3,9 @@ half-written file never looks complete (pure Python)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
 import tempfile
 import tomllib
 from pathlib import Path
@@ -64,19 +66,27 @@ def umask_mode(mode: int = 0o666) -> int:
     return mode & ~mask
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
+@contextlib.contextmanager
+def _written_beside(path: Path, suffix: str = ".tmp"):
+    """Yield a temporary file name beside ``path`` for the caller to fill; then give it the
+    umask's mode and rename it onto ``path`` (removed instead if the caller raised)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        os.fchmod(fd, umask_mode())
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
+        yield tmp
+        os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
+    path = Path(path)
+    with _written_beside(path) as tmp, open(tmp, "w") as fh:
+        fh.write(text)
     return path
 
 
@@ -88,18 +98,18 @@ def atomic_append_text(path: str | Path, text: str) -> Path:
     return atomic_write_text(path, old + text)
 
 
+def atomic_copy(source: str | Path, path: str | Path) -> Path:
+    """Copy ``source`` onto ``path`` as :func:`atomic_write_text` writes (temp + rename)."""
+    path = Path(path)
+    with _written_beside(path) as tmp:
+        shutil.copyfile(source, tmp)
+    return path
+
+
 def atomic_savefig(fig, path: str | Path, dpi: int = 150) -> Path:
     """Save a matplotlib figure as :func:`atomic_write_text` writes text (temp + rename,
     umask-honouring mode)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    with _written_beside(path, suffix=path.suffix) as tmp:  # the suffix picks the format
         fig.savefig(tmp, dpi=dpi)
-        os.chmod(tmp, umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

@@ -38,8 +38,6 @@ import json
 import math
 import os
 import platform
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from sphere_triax.files import atomic_savefig, atomic_write_text, umask_mode
+from sphere_triax.files import atomic_copy, atomic_savefig, atomic_write_text
 from sphere_triax.scene import Scene
 from sphere_triax.sweep import COST, Sweep, SweepRun, cpu_model, finished_run, keep_run
 
@@ -835,19 +833,8 @@ def copy_outputs(out: Path, results: Path) -> None:
     """OUTPUTS, and the fit's table (FIT_TABLE) once the fit has run, from ``out`` into
     ``results``, each under a temporary name first (front.md names the fit's table)."""
     for name in (*OUTPUTS, FIT_TABLE):
-        if name == FIT_TABLE and not (out / name).exists():
-            continue
-        target = results / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            shutil.copyfile(out / name, tmp)
-            os.chmod(tmp, umask_mode())
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        if name != FIT_TABLE or (out / name).exists():
+            atomic_copy(out / name, results / name)
 
 
 __all__ = [
