@@ -11,8 +11,9 @@ import json
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
-from conftest import coarse_uniaxial
+from conftest import NewtonFailsWhen, coarse_uniaxial
 from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
 from sphere_triax.stepping import INTERVAL_RETRIES
@@ -71,13 +72,24 @@ def test_richardson_pair_and_columns(plain):
     assert abs(est - reference) < abs(r.force[2] - reference) / 3
 
 
-def test_richardson_run_says_where_its_estimates_end(shared_tmp):
-    """A coarse run that stops (here its first sub-step of 0.02 needs more than 12 Newton
-    iterations, and the scene allows no cut-back) leaves the fine run complete with NaN
-    estimates past the coarse run's last strain, and the fine run's message and run.json
-    say so instead of a bare "completed"."""
-    scene = uniaxial(3, richardson=True, max_newton_iterations=12, max_cutbacks=0)
+def coarse_half_fails(monkeypatch):
+    """Newton 'fails' every sub-step of more than 0.015 strain: the coarse run of
+    ``uniaxial(3, richardson=True)`` (sub-steps of 0.02) fails its first one, the fine run
+    (0.01) is the real run, at the default cap of 25 Newton iterations. Until 2026-12-20 a
+    cap of 12 made the coarse run fail, which held on DOLFINx 0.11 only: on 0.9 the fine
+    run's first sub-step takes 13 iterations and the coarse run's 14 (0.11: 8 and 24)."""
+    return NewtonFailsWhen(lambda a, b, retried: b - a > 0.015).install(monkeypatch)
+
+
+def test_richardson_run_says_where_its_estimates_end(shared_tmp, monkeypatch):
+    """A coarse run that stops (its first sub-step fails, and the scene allows no
+    cut-back) leaves the fine run complete with NaN estimates past the coarse run's last
+    strain, and the fine run's message and run.json say so instead of a bare
+    "completed"."""
+    rule = coarse_half_fails(monkeypatch)
+    scene = uniaxial(3, richardson=True, max_cutbacks=0)
     outcome, _ = simulate(scene, shared_tmp / "run")
+    assert MPI.COMM_WORLD.allreduce(rule.failures, op=MPI.MAX) == 1  # the coarse run's
     assert outcome.completed and not outcome.companion.completed
     assert np.all(np.isnan(outcome.records[-1].force_estimate))
     assert np.isfinite(outcome.records[-1].force).all()
@@ -87,21 +99,20 @@ def test_richardson_run_says_where_its_estimates_end(shared_tmp):
     assert "twice the sub-step stopped at strain 0 " in summary["message"]
 
 
-def test_a_stopped_companion_s_failed_work_is_counted():
+def test_a_stopped_companion_s_failed_work_is_counted(monkeypatch):
     """The sweep's cost of that pair (sweep.run_cost) counts the coarse run's failed attempt
-    (12 iterations, one cut-back, after its last record at strain 0), and its time: the
-    front would show the pair cheaper than it was."""
-    from mpi4py import MPI  # noqa: PLC0415
-
+    (one cut-back, max_newton_iterations, after its last record at strain 0), and its time:
+    the front would show the pair cheaper than it was."""
     from sphere_triax.sweep import run_cost  # noqa: PLC0415
 
-    scene = uniaxial(3, richardson=True, max_newton_iterations=12, max_cutbacks=0)
+    coarse_half_fails(monkeypatch)
+    scene = uniaxial(3, richardson=True, max_cutbacks=0)
     outcome, problem = simulate(scene)
-    coarse = outcome.companion
-    assert len(coarse.records) == 1 and coarse.state.failed_iterations == 12
+    coarse, n = outcome.companion, scene.solver.max_newton_iterations
+    assert len(coarse.records) == 1 and coarse.state.failed_iterations == n
     cost = run_cost(scene, outcome, problem, 1e3, MPI.COMM_WORLD)
     fine_failed = sum(r.failed_iterations for r in outcome.records)
-    assert cost["failed_newton_iterations"] == fine_failed + 12
+    assert cost["failed_newton_iterations"] == fine_failed + n
     assert cost["cutbacks"] == sum(r.cutbacks for r in outcome.records) + 1
     assert cost["stepping_s"] >= outcome.records[-1].wall_time + coarse.state.wall_time
 

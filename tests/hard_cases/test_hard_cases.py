@@ -15,7 +15,7 @@ import pytest
 from dolfinx import fem
 from mpi4py import MPI
 
-from conftest import VENV_BIN, mpirun, on_every_rank
+from conftest import VENV_BIN, NewtonFailsWhen, mpirun, on_every_rank
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -51,6 +51,13 @@ def arrays(outcome):
 #: cut-back of a quarter (DOLFINx 0.11, these tests, totals over the run; with halving,
 #: case01 fails 52 iterations' worth); a case may cost 25 % more, so that a Newton or
 #: step-control change costing a quarter more turns it red. case07: penalty x0.01 / x100.
+#: Where a case has failed attempts, they may also exceed that by one attempt (the
+#: scene's max_newton_iterations): failed iterations come in attempts of up to that many,
+#: and a sub-step at the edge of converging within the cap converges on one platform and
+#: fails on another (DOLFINx 0.9 in the container, 2026-12-13: case01 failed 50
+#: iterations, two attempts, against 25; case04 12, two attempts of 6, against 6; their
+#: converged iterations and sub-steps were within 12 % of the budgets). A case without
+#: failed attempts failed none on either platform, and must not start to.
 BUDGETS = {
     "case01": (206, 30, 25),
     "case02": (20, 3, 0),
@@ -68,12 +75,15 @@ BUDGETS = {
 
 def assert_within_budget(case, outcome, problem):
     """Cost at most BUDGETS[case] + 25 % (converged iterations, sub-steps, failed
-    iterations), and a finite final displacement on every rank (the state the run ended on,
-    not only the recorded ones)."""
+    iterations; the last also + one failed attempt where there are any, see BUDGETS), and
+    a finite final displacement on every rank (the state the run ended on, not only the
+    recorded ones)."""
     its = sum(r.newton_iterations for r in outcome.records)
     substeps = sum(r.substeps for r in outcome.records)
     failed = sum(r.failed_iterations for r in outcome.records)
     limits = [int(np.ceil(1.25 * n)) for n in BUDGETS[case]]
+    if BUDGETS[case][2] > 0:
+        limits[2] += problem.scene.solver.max_newton_iterations
     cost = (its, substeps, failed)
     assert all(c <= m for c, m in zip(cost, limits, strict=True)), (case, cost, BUDGETS[case])
     assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
@@ -303,38 +313,87 @@ def test_case11_deep_triaxial_np2_equals_np1(tmp_path):
         assert np.abs(a[col] - b[col]).max() <= 1e-8 * np.abs(a[col]).max(), col
 
 
-def test_case12_barrier_state_recovered_by_an_interval_retry(caplog):
-    """1:1:1 at 0.12 mm with the default pole zone (0.03 mm) and sub-steps of 0.01:
-    the path of those sub-steps reaches a state at strain 0.0725 that no smaller sub-step
-    gets past (Newton cycles at 1e-3 N down to the floor of 8 halvings; without
-    stepping.INTERVAL_RETRIES the run stopped there, front point h0.12_pole0.03_de0.01).
-    Stable: the interval is done again from strain 0.05 at half the sub-step and the run
-    completes within its budget; its forces at 0.1 match a run at sub-steps of 0.005 from
-    the start (which never meets the barrier) to 0.5 %. Converged to atol alone
-    (force_rtol = 0), as when the barrier was found: at the default force_rtol of 1e-4 of
-    the ~10 N wall force, the cycling at 1e-3 N counts as converged, so the run passes
-    without reaching the floor and the retry under test is not exercised."""
-    import logging
+CASE12 = dict(rates=[1.0, 1.0, 1.0], final_strain=0.1, steps=2)
+#: the mesh of front point h0.12_pole0.03_de0.01 (without the patch zone, which postdates it)
+CASE12_MESH = {"pole_size": 0.03, "patch_refinement": False}
 
-    base = dict(rates=[1.0, 1.0, 1.0], final_strain=0.1, steps=2)
-    # the mesh of the front point (without the patch zone, which postdates it)
-    mesh = {"pole_size": 0.03, "patch_refinement": False}
-    coarse = scene(mesh=mesh, solver={"force_rtol": 0.0}, **base)
-    with caplog.at_level(logging.INFO):
-        outcome, problem = simulate(coarse)
-    assert outcome.completed, outcome.message
-    assert "the floor was reached; the interval again from strain 0.050000" in caplog.text
-    assert_within_budget("case12", outcome, problem)
+
+@pytest.fixture(scope="module")
+def case12_reference():
+    """Case 12's scene at sub-steps of 0.005 from the start (it never meets the barrier)."""
     fine = scene_from_dict(
         {
             "material": {"yield_stress": SY, "poisson": NU},
-            "loading": base,
-            "mesh": {"size": 0.12, **mesh},
+            "loading": CASE12,
+            "mesh": {"size": 0.12, **CASE12_MESH},
             "solver": {"max_strain_increment": 0.005},
         }
     )
-    reference, _ = simulate(fine)
-    assert np.allclose(outcome.records[-1].force, reference.records[-1].force, rtol=5e-3)
+    outcome, _ = simulate(fine)
+    assert outcome.completed, outcome.message
+    return outcome
+
+
+def test_case12_barrier_state_recovered_by_an_interval_retry(case12_reference):
+    """1:1:1 at 0.12 mm with the default pole zone (0.03 mm) and sub-steps of 0.01: on
+    DOLFINx 0.11 the path of those sub-steps reaches a state at strain 0.0725 that no
+    smaller sub-step gets past (Newton cycles at 1e-3 N down to the floor of 8 halvings;
+    without stepping.INTERVAL_RETRIES the run stopped there, front point
+    h0.12_pole0.03_de0.01); the interval is done again from strain 0.05 at half the
+    sub-step. On DOLFINx 0.9 (the container) the path passes that state: where Newton
+    cycles depends on the last digits. Stable, whichever path the platform takes: the run
+    completes within its budget, and its forces at 0.1 are within 2 % of a run at
+    sub-steps of 0.005 from the start: the path is sub-steps of 0.01 throughout (0.9,
+    2026-12-20: 1.2 % below, 1.4 % on the z wall: the first-order load-step error of the
+    larger sub-step) or, after the retry, 0.005 from strain 0.05 (0.11: within 0.05 %).
+    That the retry itself recovers is case 12b's test, on a barrier that does not depend
+    on the platform. Converged to atol alone (force_rtol = 0), as when the barrier was
+    found: at the default force_rtol of 1e-4 of the ~10 N wall force, the cycling at
+    1e-3 N counts as converged."""
+    coarse = scene(mesh=CASE12_MESH, solver={"force_rtol": 0.0}, **CASE12)
+    outcome, problem = simulate(coarse)
+    assert outcome.completed, outcome.message
+    assert_within_budget("case12", outcome, problem)
+    ratio = outcome.records[-1].force / case12_reference.records[-1].force
+    print(f"case12: forces at 0.1 / the 0.005-sub-step run's: {ratio}")
+    assert np.all(np.abs(ratio - 1.0) < 0.02), ratio
+
+
+def test_case12b_interval_retry_restores_the_interval_start(caplog, monkeypatch):
+    """Case 12's scene, reported every 0.025 to 0.075, with a barrier that holds on every
+    platform: Newton 'fails' (conftest.NewtonFailsWhen) every sub-step ending past strain
+    0.0625 until the run goes back before its furthest state (below the real barrier, which
+    this scene meets near 0.0707 on DOLFINx 0.11 at the default force_rtol). The first pass
+    converges to 0.0625 and fails from there down to the floor, every cut-back an injected
+    failure; the interval is done again once, from strain 0.05 at half the nominal
+    sub-step, and the run completes. The retry must restore the whole state at 0.05
+    (displacement, plastic history, time, the predictor's previous state): the forces at
+    0.05 equal those of the run without a barrier (same path, to 1e-9), and at 0.075 they
+    match the run at half the sub-step from the start to 0.5 %. With the plastic history
+    left at the barrier's state the last check fails (the retry then starts from a plastic
+    metric 0.0125 of strain ahead of its displacement)."""
+    import logging
+
+    loading = dict(rates=[1.0, 1.0, 1.0], final_strain=0.075, steps=3)
+    rule = NewtonFailsWhen(lambda a, b, retried: b > 0.0625 + 1e-12 and not retried)
+    rule.install(monkeypatch)
+    with caplog.at_level(logging.INFO):
+        outcome, problem = simulate(scene(mesh=CASE12_MESH, **loading))
+    assert outcome.completed, outcome.message
+    assert caplog.text.count("the floor was reached; the interval again") == 1
+    assert "the interval again from strain 0.050000" in caplog.text
+    assert rule.failures > 0 and sum(r.cutbacks for r in outcome.records) == rule.failures
+    assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
+    monkeypatch.undo()
+    plain, _ = simulate(scene(mesh=CASE12_MESH, **{**loading, "final_strain": 0.05, "steps": 2}))
+    assert np.allclose(outcome.records[2].force, plain.records[2].force, rtol=1e-9)
+    half = scene(mesh=CASE12_MESH, solver={"max_strain_increment": 0.025 / 6}, **loading)
+    reference, _ = simulate(half)
+    expected = reference.records[-1].force
+    assert np.allclose(outcome.records[-1].force, expected, rtol=5e-3), (
+        outcome.records[-1].force,
+        expected,
+    )
 
 
 def interval_costs(outcome):
