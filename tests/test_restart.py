@@ -519,14 +519,21 @@ def _wall_forces(outcome) -> np.ndarray:
 
 
 def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
-    shared_tmp, signal_after
+    shared_tmp, signal_after, monkeypatch
 ):
     """solver.stiffening_limit sizes the next sub-step from the force rate of the last
     two converged sub-steps (stepping.py); the checkpoint keeps that rate. Uniaxial from
-    contact (a force rate that grows like strain^0.5), limited to 1.1, so the control
-    shortens most sub-steps: a run stopped by a signal halfway and resumed takes the same
-    sub-steps and ends on the uninterrupted forces (without the saved rate the sub-step
-    after the resume's first would not be capped)."""
+    contact, limited to 1.1, with the wall force read as F exp(F / 5 N) (a stiffening the
+    control acts on, where the plain uniaxial curve, F ~ strain^1.5 then ~ strain, is one
+    it leaves alone), so the control shortens most sub-steps: a run stopped by a signal
+    halfway and resumed takes the same sub-steps and ends on the uninterrupted forces
+    (without the saved rate the sub-step after the resume's first would not be capped)."""
+    from sphere_triax.measurements import ParticleMeasurements  # noqa: PLC0415
+
+    plain = ParticleMeasurements.wall_forces
+    monkeypatch.setattr(
+        ParticleMeasurements, "wall_forces", lambda self: (f := plain(self)) * np.exp(f / 5.0)
+    )
     scene = coarse_uniaxial(0.04, 2, max_strain_increment=0.01, stiffening_limit=1.1)
     reference, _, resumed = stop_halfway_and_resume(scene, shared_tmp / "stiffening", signal_after)
     substeps = [r.substeps for r in reference.records]

@@ -88,14 +88,27 @@ class ReadOuts:
 
 
 class StiffeningReadOuts(ReadOuts):
-    """The wall force F_z = exp(strain / scale) N of the stand-in's current state: its rate
-    grows by e over every ``scale`` of strain."""
+    """The wall force F_z = s exp(e / s) (e - s) + s^2 N at strain e of the stand-in's
+    current state (s = ``scale``): its rate e exp(e / s) grows by e over every ``scale`` of
+    strain beyond the growth of a rate ~ e (F ~ e^2), which stepping.stiffening leaves
+    alone."""
 
     def __init__(self, problem, scale):
         self.problem, self.scale = problem, scale
 
     def wall_forces(self):
-        return np.array([0.0, 0.0, math.exp(self.problem.strain(self.problem.time) / self.scale)])
+        e, s = self.problem.strain(self.problem.time), self.scale
+        return np.array([0.0, 0.0, s * math.exp(e / s) * (e - s) + s * s])
+
+
+class PowerLawReadOuts(ReadOuts):
+    """F_z = strain^n N: first contact (Hertz, n = 1.5) and beyond."""
+
+    def __init__(self, problem, n):
+        self.problem, self.n = problem, n
+
+    def wall_forces(self):
+        return np.array([0.0, 0.0, self.problem.strain(self.problem.time) ** self.n])
 
 
 def scene(final=0.1, steps=1, increment=0.1, max_cutbacks=3, factor=0.25, stiffening=0.0):
@@ -164,11 +177,38 @@ def test_no_cutbacks_stops_at_the_first_failure():
     assert not outcome.completed and len(problem.tried) == 1
 
 
+@pytest.mark.parametrize("n", [1.0, 1.5, 2.0, 3.0])
+def test_stiffening_limit_leaves_power_laws_up_to_two_alone(n):
+    """F = strain^n with limit 1.25 from strain 0 (first contact): for n <= 2 every
+    sub-step is the nominal 0.01 (the rate grows no faster than the strain); for n = 3 the
+    rate grows like strain^2, one power more than the allowance, so the rule does act.
+    Over the sub-steps [0, 0.01] and [0.01, 0.02] the rates are (b^3 - a^3) / (b - a) =
+    a^2 + ab + b^2 = 1e-4 and 7e-4, the middles 0.005 and 0.015: g = ln 7 - ln 3, and the
+    third sub-step is ln(1.25) / g x 0.01 = 2.63e-3. (Until 2026-12-20 the rule counted
+    all growth and shortened the first sub-steps of every run, Hertz's n = 1.5 among them:
+    11 more Newton iterations over strain 0.02-0.05 on benchmarks/hard/.)"""
+    problem = StandIn(
+        scene(final=0.1, steps=1, increment=0.01, max_cutbacks=8, stiffening=1.25),
+        lambda a, b: True,
+    )
+    problem.measurements = PowerLawReadOuts(problem, n)
+    outcome = run_loading(problem)
+    assert outcome.completed, outcome.message
+    steps = np.array([b - a for a, b in problem.tried])
+    if n <= 2:
+        assert np.allclose(steps, 0.01), steps
+        return
+    g = math.log(7.0) - math.log(3.0)
+    assert np.allclose(steps[:2], 0.01)
+    assert steps[2] == pytest.approx(math.log(1.25) / g * 0.01, rel=1e-9)
+
+
 @pytest.mark.parametrize("limit", [0.0, 1.5, 2.0])
 def test_stiffening_limit_settles_on_the_step_of_its_growth(limit):
-    """F = exp(strain / 0.01): over equal sub-steps h the force rate grows by q = exp(h /
-    0.01), so the rule h_next = ln(limit) / ln(q) x h has the fixed point h* = 0.01
-    ln(limit) (4.05e-3 strain at 1.5, 6.93e-3 at 2). One reported interval of 0.1 (nominal
+    """F = 0.01 exp(e / 0.01) (e - 0.01) + 1e-4 (StiffeningReadOuts): over equal sub-steps
+    h the rate, divided by the strain at the sub-step's middle, grows by q = exp(h / 0.01),
+    so the rule h_next = ln(limit) / ln(q) x h has the fixed point h* = 0.01 ln(limit)
+    (4.05e-3 strain at 1.5, 6.93e-3 at 2). One reported interval of 0.1 (nominal
     sub-step 0.01): after the first sub-steps find it, the sub-steps must sit on h* (1 %),
     except the last (the rest up to 0.1); none below the floor (0.01 / 2^8); the run ends
     on its final strain. Off (0), every sub-step is the nominal. Newton always converges

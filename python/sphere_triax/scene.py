@@ -201,10 +201,11 @@ class Solver:
     # up to one more try at the floor after a sub-step clipped at the interval's end.
     cutback_factor: float = 0.25
     # Step control by stiffening (after Bergan's current stiffness parameter): when the
-    # rate of the wall forces grew between the last two converged sub-steps, the next one is
-    # at most as long as the load over which, at that exponential growth, the rate grows by
-    # this factor (stepping.py); 0 = off. For the stage-4 onset, where the force triples
-    # within 0.01 of strain and a full sub-step fails (benchmarks/results/hard.md).
+    # rate of the wall forces grew between the last two converged sub-steps faster than
+    # that of F ~ strain^2, the next one is at most as long as the load over which, at that
+    # growth, the rate grows by this factor (stepping.stiffening); 0 = off. For the
+    # stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
+    # fails (benchmarks/results/hard.md).
     stiffening_limit: float = 0.0
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs

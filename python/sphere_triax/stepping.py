@@ -11,8 +11,8 @@ its iterations, so one hard sub-step does not slow the rest of the run. A sub-st
 fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported interval done again at
 half the nominal sub-step (:data:`INTERVAL_RETRIES` times), then stops the run cleanly, with
 every converged step kept: no crawl. With ``solver.stiffening_limit`` a converged sub-step
-also caps the next one by the growth of the wall-force rate (the stage-4 onset), before
-Newton fails there.
+also caps the next one by the growth of the wall-force rate beyond a power law (the stage-4
+onset), before Newton fails there.
 """
 
 from __future__ import annotations
@@ -101,6 +101,21 @@ class LoadingState:
     #: forces as a vector; s): the force rate and the time it belongs to, for
     #: solver.stiffening_limit; None before the first sub-step and after a reversal
     force_rate: tuple[float, float] | None = None
+
+
+def stiffening(rate, rate_new) -> float:
+    """The growth g of the wall-force rate between two converged sub-steps beyond what a
+    power law F ~ strain^2 gives: ln(r_new / r) - ln(t_new / t), with (r, t) the rate over a
+    sub-step and the time of its middle (the rate over a sub-step is the derivative there,
+    to second order). The rate of F ~ strain^n grows like strain^(n - 1), so first contact
+    (Hertz, n = 1.5) and fully plastic contact (n = 1) give g <= 0 and leave the sub-step
+    alone; the stage-4 onset (the force triples within 0.01 of strain near 0.2) gives g
+    nearly ln(r_new / r). 0 when there is nothing to compare. The time counts from the
+    start of the run: after a reversal of the walls (where the rates start again) the
+    allowance is smaller than the strain since the reversal would give."""
+    if rate is None or rate[0] <= 0 or rate_new[0] <= 0 or rate[1] <= 0:
+        return 0.0
+    return math.log(rate_new[0] / rate[0]) - math.log(rate_new[1] / rate[1])
 
 
 @dataclass
@@ -287,12 +302,11 @@ def run_loading(
                         float(np.linalg.norm(force_new - force_now)) / dt_try,
                         t - 0.5 * dt_try,
                     )
-                    if rate is not None and rate[0] > 0 and rate_new[0] > rate[0]:
-                        # the force rate grew by exp(g) between the two sub-steps' middles
-                        # (a rate over a sub-step is the derivative at its middle, to second
-                        # order): at the same exponential growth, a sub-step of ln(limit) / g
-                        # times that distance sees it grow by `limit` (never below the floor)
-                        g = math.log(rate_new[0] / rate[0])
+                    g = stiffening(rate, rate_new)
+                    if g > 0:
+                        # at the same growth, a sub-step of ln(limit) / g times the distance
+                        # between the two middles sees it grow by `limit` (never below the
+                        # floor)
                         dt = max(floor, min(dt, math.log(limit) / g * (rate_new[1] - rate[1])))
                     force_now, rate = force_new, rate_new
                 continue

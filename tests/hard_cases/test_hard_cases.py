@@ -69,7 +69,7 @@ BUDGETS = {
     "case07_x100": (102, 9, 31),
     "case10": (113, 20, 0),
     "case12": (136, 15, 166),  # the interval retry: failed tries + the converged ones it redid
-    "case13": (215, 38, 0),  # solver.stiffening_limit = 1.25, 2026-12-19
+    "case13": (210, 35, 0),  # solver.stiffening_limit = 1.25, the rule of 2026-12-20
 }
 
 
@@ -410,8 +410,10 @@ def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu
     stated there for wall time: here by Newton iterations, which the wall time follows),
     and the run keeps to its budget. Its forces are no further from a run at sub-steps
     of 0.0025 than the plain run's, or within 1 % of it, at every reported strain
-    (measured: -1.6 % against -3.4 % at 0.18, +0.67 % against +0.29 % at 0.20: the smaller
-    sub-steps carry less of the first-order load-step error)."""
+    (measured 2026-12-20, F_x: the same to 0.14, where the control does not act; -1.8 %
+    against -2.7 % at 0.16, -2.9 % against -3.4 % at 0.18, +0.29 % both at 0.20: the smaller
+    sub-steps carry less of the first-order load-step error; the largest interval 2.8 x the
+    median)."""
     plain, _ = deep_triaxial_nu04
     costs = interval_costs(plain)
     assert sum(r.failed_iterations for r in plain.records) > 0
