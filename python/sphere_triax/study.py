@@ -110,21 +110,19 @@ PRESETS = {
     # in 9.6 / 13.0 s, against 4.44 / 3.55 % in 7.9 / 11.7 s at 0.01 (benchmarks/results/
     # front, rerun 2026-12-19/20 on an idle machine: points study_reference, this preset's
     # own settings, and old_preset_reference; the front checks every 0.05, so it measures
-    # the sub-step). The
-    # step is also the preset's reported increment: the runs report every 0.005 and end one
-    # such step past the model's impingement.
+    # the sub-step). The step is also the preset's reported increment: the runs report every
+    # 0.005 and end one such step past the model's impingement.
     "reference": Preset(mesh_size=0.08, strain_step=0.005, uniaxial=True),
     # 0.08 mm (pole 0.02 mm), plain steps of 0.0025, the confined runs on the symmetric mesh
     # (since 2026-12-18): max error 0.78 / 0.87 % (uniaxial on the free mesh / 1:1:1, against
     # the wall-averaged reference) in 22 / 42 s on the front (points study_paper and
     # study_paper_sym, with this preset's Newton settings; 31 / 56 s without them:
     # h0.08_pole0.02_de0.0025 and h0.08_pole0.02_sym_de0.0025), the cheapest 1:1:1 point
-    # within 1 %; within it by
-    # cancellation: the symmetric mesh's own error is about +2 % at strain 0.1 (its midpoint
-    # points), the plain steps' first-order error takes it back. It replaced 0.1 mm
-    # (pole 0.025 mm) at the same steps, free mesh: 1.26 / 1.71 % in 18.5 / 57.6 s (2026-12-14
-    # to -17), which had replaced 0.05 mm at steps of 0.01 with Richardson: 0.76 / 1.37 % in
-    # 89 / 119 s (point preset_paper).
+    # within 1 %; within it by cancellation: the symmetric mesh's own error is about +2 % at
+    # strain 0.1 (its midpoint points), the plain steps' first-order error takes it back.
+    # It replaced 0.1 mm (pole 0.025 mm) at the same steps, free mesh: 1.26 / 1.71 % in
+    # 18.5 / 57.6 s (2026-12-14 to -17), which had replaced 0.05 mm at steps of 0.01 with
+    # Richardson: 0.76 / 1.37 % in 89 / 119 s (point preset_paper).
     "paper": Preset(
         mesh_size=0.08,
         pole_size=0.02,

@@ -54,7 +54,7 @@ def arrays(outcome):
 #: Where a case has failed attempts, they may also exceed that by one attempt (the
 #: scene's max_newton_iterations): failed iterations come in attempts of up to that many,
 #: and a sub-step at the edge of converging within the cap converges on one platform and
-#: fails on another (DOLFINx 0.9 in the container, 2026-12-13: case01 failed 50
+#: fails on another (DOLFINx 0.9 in the container, 2026-12-20: case01 failed 50
 #: iterations, two attempts, against 25; case04 12, two attempts of 6, against 6; their
 #: converged iterations and sub-steps were within 12 % of the budgets). A case without
 #: failed attempts failed none on either platform, and must not start to.
@@ -364,14 +364,16 @@ def test_case12b_interval_retry_restores_the_interval_start(caplog, monkeypatch)
     platform: Newton 'fails' (conftest.NewtonFailsWhen) every sub-step ending past strain
     0.0625 until the run goes back before its furthest state (below the real barrier, which
     this scene meets near 0.0707 on DOLFINx 0.11 at the default force_rtol). The first pass
-    converges to 0.0625 and fails from there down to the floor, every cut-back an injected
+    converges up to 0.0625 and fails from there down to the floor, every cut-back an injected
     failure; the interval is done again once, from strain 0.05 at half the nominal
     sub-step, and the run completes. The retry must restore the whole state at 0.05
-    (displacement, plastic history, time, the predictor's previous state): the forces at
-    0.05 equal those of the run without a barrier (same path, to 1e-9), and at 0.075 they
-    match the run at half the sub-step from the start to 0.5 %. With the plastic history
-    left at the barrier's state the last check fails (the retry then starts from a plastic
-    metric 0.0125 of strain ahead of its displacement)."""
+    (displacement, plastic history, time, the predictor's previous state): it needs one
+    retry and no real Newton failure, the forces at 0.05 equal those of the run without a
+    barrier (same path, to 1e-9), and at 0.075 they match the run at half the sub-step
+    from the start to 0.5 %. With the plastic history not restored (solver.py, tried
+    2026-12-20) the run takes two retries and 7 real failures besides the 10 injected
+    ones, and its forces at 0.075 are 0.47-0.65 % high: the retry and cut-back counts are
+    what catch it, the force check only just."""
     import logging
 
     loading = dict(rates=[1.0, 1.0, 1.0], final_strain=0.075, steps=3)
