@@ -57,6 +57,7 @@ def make_scene(size: float, plastic: bool, solver: str, force_rtol: float = 0.0)
                 "max_strain_increment": 0.01,
                 "linear_solver": solver,
                 "force_rtol": force_rtol,
+                "stiffening_limit": 0.0,
             },
             "output": {"field_interval": 0},
         }

@@ -63,7 +63,7 @@ def scene(size, pole, step, symmetric, force_rtol, final=FINAL, tangent="exact",
             # cutback_factor 0.5: halving, as the recorded results were measured
             "solver": {"max_strain_increment": step, "force_rtol": force_rtol,
                        "linear_solver": "mumps", "tangent": tangent, "cutback_factor": 0.5,
-                       "return_map": rmap},
+                       "return_map": rmap, "stiffening_limit": 0.0},
             "contact": {"penalty_factor": penalty,
                         "augmented_lagrangian": contact == "augmented"},
             "output": {"field_interval": 0},

@@ -42,6 +42,7 @@ steps = 5
 size = 0.15
 degree = 2
 [solver]
+stiffening_limit = 0.0
 max_strain_increment = 0.005
 """,
     "1:1:1": """

@@ -55,7 +55,12 @@ def scene(loading, steps, size, pole, solver):
             "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
             "mesh": {"size": size, "pole_size": pole, "patch_refinement": False},
             # halving, as the recorded results were measured (cut-backs change the sub-step path)
-            "solver": {"max_strain_increment": FINAL / steps, "cutback_factor": 0.5, **solver},
+            "solver": {
+                "max_strain_increment": FINAL / steps,
+                "cutback_factor": 0.5,
+                "stiffening_limit": 0.0,
+                **solver,
+            },
             "output": {"field_interval": 0},
         }
     )

@@ -41,7 +41,8 @@ def scene(tangent: str, final: float):
                         "steps": round(final / 0.0025)},  # reported every sub-step
             "mesh": {"size": 0.08, "pole_size": 0.02, "symmetric": True, "patch_refinement": False},
             "solver": {"max_strain_increment": 0.0025, "force_rtol": 1e-4,
-                       "linear_solver": "mumps", "tangent": tangent},
+                       "linear_solver": "mumps", "tangent": tangent,
+                       "stiffening_limit": 0.0},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip

@@ -558,19 +558,20 @@ def test_a_run_with_the_contact_multiplier_resumes_on_its_uninterrupted_curve(
 
 def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after):
     """A checkpoint records the resolved scene with every key of its day. One written
-    before a key with a neutral default existed (here: its scene text without
-    solver.stiffening_limit, the digest made again, as a run of 2026-12-18 wrote it)
-    resumes and ends on the uninterrupted forces; one whose recorded scene differs in a
-    value is refused (not the run asked for)."""
+    before a key existed (here: its scene text without solver.stiffening_limit, the digest
+    made again, as a run of 2026-12-18 wrote it) reads as the run it was, without the
+    control (scene.RECORDED_BEFORE): it resumes a scene that names stiffening_limit = 0
+    and ends on the uninterrupted forces, and is refused for a scene of today's default
+    (1.25), which is another run; so is one whose recorded scene differs in a value."""
     from sphere_triax.checkpoint import CheckpointError  # noqa: PLC0415
     from sphere_triax.run_folder import scene_digest  # noqa: PLC0415
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
-    scene = coarse_uniaxial(0.04, 2)
+    scene = coarse_uniaxial(0.04, 2, stiffening_limit=0.0)
     reference, _ = simulate(scene)
     half = signal_after.calls // 2
 
-    def stopped_run(name, edit):
+    def stopped_run(name, edit, scene=scene):
         """The run stopped halfway, its checkpoint's scene record edited by ``edit``."""
         out = shared_tmp / name
         signal_after.calls, signal_after.stop = 0, half
@@ -600,3 +601,9 @@ def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after
     out = stopped_run("other", lambda text: text.replace("poisson = 0.3", "poisson = 0.35"))
     with pytest.raises(CheckpointError, match="another scene"):
         simulate(scene, out, resume=True)
+
+    default = coarse_uniaxial(0.04, 2)
+    assert default.solver.stiffening_limit == 1.25
+    out = stopped_run("old_default", without_key, default)
+    with pytest.raises(CheckpointError, match="another scene"):
+        simulate(default, out, resume=True)

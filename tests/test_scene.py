@@ -191,3 +191,36 @@ def test_keys_that_follow_from_others_are_resolved_and_reload(tmp_path, loading,
 def test_contradictory_keys_are_rejected(loading, key):
     with pytest.raises(SceneError, match=key.replace(".", r"\.")):
         scene_from_dict({"loading": loading})
+
+
+@pytest.mark.parametrize(
+    "solver,limit",
+    [
+        ({}, 1.25),  # on by default (since 2026-12-22)
+        ({"richardson": True}, 0.0),  # off for a Richardson pair, whose sub-steps nest
+        ({"stiffening_limit": 0.0}, 0.0),
+        ({"stiffening_limit": 2.0, "richardson": False}, 2.0),
+    ],
+)
+def test_the_stiffening_control_is_on_unless_richardson(tmp_path, solver, limit):
+    """The key left out takes 1.25, or 0 with richardson = true; the resolved scene.toml
+    reloads to the same value (with richardson it names 0, which is allowed)."""
+    scene = scene_from_dict({"solver": solver} if solver else {})
+    assert scene.solver.stiffening_limit == limit
+    path = tmp_path / "resolved.toml"
+    path.write_text(scene_to_toml(scene))
+    assert load_scene(path) == scene
+
+
+def test_a_recorded_scene_without_the_stiffening_key_ran_without_it(tmp_path):
+    """A run recorded before 2026-12-19 (its resolved scene.toml has no stiffening_limit)
+    ran without the control: what a resume compares against is 0, not today's default."""
+    from sphere_triax.scene import load_recorded_scene  # noqa: PLC0415
+
+    text = scene_to_toml(scene_from_dict({}))
+    lines = [line for line in text.splitlines() if not line.startswith("stiffening_limit")]
+    assert len(lines) == len(text.splitlines()) - 1
+    path = tmp_path / "old.toml"
+    path.write_text("\n".join(lines) + "\n")
+    assert load_recorded_scene(path).solver.stiffening_limit == 0.0
+    assert load_scene(path).solver.stiffening_limit == 1.25

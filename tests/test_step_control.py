@@ -7,6 +7,7 @@ The stand-in holds only a time; run_loading needs nothing else from it for the c
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -14,6 +15,7 @@ import pytest
 from mpi4py import MPI
 
 from sphere_triax.newton import StepResult
+from sphere_triax.progress import STEP_LOGGER
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.stepping import INTERVAL_RETRIES, run_loading
 
@@ -178,29 +180,71 @@ def test_no_cutbacks_stops_at_the_first_failure():
 
 
 @pytest.mark.parametrize("n", [1.0, 1.5, 2.0, 3.0])
-def test_stiffening_limit_leaves_power_laws_up_to_two_alone(n):
+def test_stiffening_limit_leaves_power_laws_up_to_two_alone(n, caplog):
     """F = strain^n with limit 1.25 from strain 0 (first contact): for n <= 2 every
     sub-step is the nominal 0.01 (the rate grows no faster than the strain); for n = 3 the
     rate grows like strain^2, one power more than the allowance, so the rule does act.
-    Over the sub-steps [0, 0.01] and [0.01, 0.02] the rates are (b^3 - a^3) / (b - a) =
-    a^2 + ab + b^2 = 1e-4 and 7e-4, the middles 0.005 and 0.015: g = ln 7 - ln 3, and the
-    third sub-step is ln(1.25) / g x 0.01 = 2.63e-3. (Until 2026-12-20 the rule counted
-    all growth and shortened the first sub-steps of every run, Hertz's n = 1.5 among them:
-    11 more Newton iterations over strain 0.02-0.05 on benchmarks/hard/.)"""
+    Over the sub-steps [0, 0.01], [0.01, 0.02] and [0.02, 0.03] the rates are
+    (b^3 - a^3) / (b - a) = a^2 + ab + b^2 = 1e-4, 7e-4 and 19e-4, the middles 0.005,
+    0.015 and 0.025: g = ln 7 - ln 3 > 0 after the second, then g = ln(19 / 7) - ln(5 / 3)
+    after the third, the second growth in a row, so the fourth sub-step is
+    ln(1.25) / g x 0.01 = 4.57e-3. (Until 2026-12-20 the rule counted all growth and
+    shortened the first sub-steps of every run, Hertz's n = 1.5 among them: 11 more Newton
+    iterations over strain 0.02-0.05 on benchmarks/hard/; until 2026-12-22 one growth was
+    enough, and the third sub-step was ln(1.25) / (ln 7 - ln 3) x 0.01.)"""
     problem = StandIn(
         scene(final=0.1, steps=1, increment=0.01, max_cutbacks=8, stiffening=1.25),
         lambda a, b: True,
     )
     problem.measurements = PowerLawReadOuts(problem, n)
+    with caplog.at_level(logging.INFO, logger=STEP_LOGGER):
+        outcome = run_loading(problem)
+    assert outcome.completed, outcome.message
+    steps = np.array([b - a for a, b in problem.tried])
+    capped = [r.getMessage() for r in caplog.records if "(stiffening_limit)" in r.getMessage()]
+    if n <= 2:
+        assert np.allclose(steps, 0.01), steps
+        assert not capped
+        return
+    # the log says where and to what the control shortened the sub-step
+    assert capped[0].startswith("step 1 strain 0.030000: the wall-force rate grew by")
+    assert capped[0].endswith(f"at most {steps[3]:.3g} strain (stiffening_limit)")
+    g = math.log(19.0 / 7.0) - math.log(5.0 / 3.0)
+    assert np.allclose(steps[:3], 0.01)
+    assert steps[3] == pytest.approx(math.log(1.25) / g * 0.01, rel=1e-9)
+
+
+class JumpyReadOuts(ReadOuts):
+    """F_z with a slope of 1.5 and 0.5 N per unit strain by turns over each 0.01 of strain:
+    a rate that jumps up and down by a factor 3 from one sub-step to the next, as the force
+    of a coarse contact does while facet quadrature points come into contact one ring after
+    another (hard case 05 on 0.12 mm: +-50 % per sub-step)."""
+
+    def __init__(self, problem):
+        self.problem = problem
+
+    def wall_forces(self):
+        e = self.problem.strain(self.problem.time)
+        k = math.floor(e / 0.01 + 1e-9)
+        slopes = [1.5 if i % 2 == 0 else 0.5 for i in range(k + 1)]
+        return np.array([0.0, 0.0, 0.01 * sum(slopes[:k]) + slopes[k] * (e - 0.01 * k)])
+
+
+def test_stiffening_limit_leaves_a_jumpy_rate_alone():
+    """JumpyReadOuts: every other sub-step sees its rate triple (g = ln 3 - ln(t2 / t1) > 0),
+    but never two in a row, so no sub-step is shortened: the rule acts on growth sustained
+    over two sub-steps. (With one growth enough, the rule of 2026-12-20 to -22, hard case
+    05 cost 177 Newton iterations and 53 sub-steps against 146 and 39 without the control,
+    and this test fails.)"""
+    problem = StandIn(
+        scene(final=0.1, steps=1, increment=0.01, max_cutbacks=8, stiffening=1.25),
+        lambda a, b: True,
+    )
+    problem.measurements = JumpyReadOuts(problem)
     outcome = run_loading(problem)
     assert outcome.completed, outcome.message
     steps = np.array([b - a for a, b in problem.tried])
-    if n <= 2:
-        assert np.allclose(steps, 0.01), steps
-        return
-    g = math.log(7.0) - math.log(3.0)
-    assert np.allclose(steps[:2], 0.01)
-    assert steps[2] == pytest.approx(math.log(1.25) / g * 0.01, rel=1e-9)
+    assert len(steps) == 10 and np.allclose(steps, 0.01), steps
 
 
 @pytest.mark.parametrize("limit", [0.0, 1.5, 2.0])
@@ -233,8 +277,8 @@ def test_stiffening_limit_settles_on_the_step_of_its_growth(limit):
 def test_stiffening_limit_stops_at_the_floor():
     """A force rate that grows e times per 0.001 of strain asks for sub-steps of 0.001
     ln(1.5) = 4.1e-4, below the floor of 0.01 / 2^2 = 0.0025 (max_cutbacks = 2): after the
-    first two nominal sub-steps (0.01; the second measures the growth) every sub-step is
-    the floor, the rest up to the reported strain aside."""
+    first three nominal sub-steps (0.01; the second measures the growth, the third measures
+    it again) every sub-step is the floor, the rest up to the reported strain aside."""
     problem = StandIn(
         scene(final=0.1, steps=1, increment=0.01, max_cutbacks=2, stiffening=1.5),
         lambda a, b: True,
@@ -243,5 +287,5 @@ def test_stiffening_limit_stops_at_the_floor():
     outcome = run_loading(problem)
     assert outcome.completed, outcome.message
     steps = np.array([b - a for a, b in problem.tried])
-    assert np.allclose(steps[:2], 0.01)
-    assert len(steps) > 20 and np.allclose(steps[2:-1], 0.0025, rtol=1e-9), steps
+    assert np.allclose(steps[:3], 0.01)
+    assert len(steps) > 20 and np.allclose(steps[3:-1], 0.0025, rtol=1e-9), steps

@@ -505,7 +505,8 @@ def test_step_series_observed_order(tmp_path):
 
 def test_reference_pending_single_and_unnested(tmp_path):
     """The finest sub-steps not yet run (a sweep run in parts): the reference comes from the
-    finest that have (12 and 6 sub-steps: still exactly F*) and says what it waits for; no
+    finest that have (12 and 6 sub-steps: still exactly F*) and says what it waits for, and
+    that the plain points stepped with the control by stiffening (the default); no
     run of the anchor's scene at all makes it pending (no errors); one step size is the
     finest run itself; sequences whose ratio differs between intervals are not extrapolated."""
     (tmp_path / "s.toml").write_text(SYNTH)
@@ -515,6 +516,8 @@ def test_reference_pending_single_and_unnested(tmp_path):
     assert set(ref.points) == {"h0.05_de0.005", "h0.05_de0.01"}
     assert "not completed yet: h0.05_de0.0025 or rich; the reference changes" in ref.how
     assert ref.observed_order is None  # two levels left
+    # the plain points step with the control by stiffening (the default; "rich" has it off)
+    assert "stiffening was on in h0.05_de0.005, h0.05_de0.01: where it shortened" in ref.how
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=("rich", "h0.05_de0.005")))
     np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)  # 24 and 6 sub-steps, r = 4
     assert "F_ref = (4 F[h0.05_de0.0025] - F[h0.05_de0.01]) / 3" in ref.how

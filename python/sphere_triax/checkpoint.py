@@ -187,7 +187,7 @@ def gather_state(
         ),
         **{
             f"force_rate_{i}": float("nan") if loading.force_rate is None else loading.force_rate[i]
-            for i in (0, 1)
+            for i in (0, 1, 2)
         },
         "resumes": json.dumps(resumes),
     }
@@ -329,8 +329,10 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         up = values_of("nodes", "previous_displacement").ravel()
         previous = ProblemState(float(attrs["previous_time"]), {"displacement": up})
     dt = float(attrs["dt"])
-    # (absent before 2026-12-19: no stiffening control then)
+    # (absent before 2026-12-19: no stiffening control then; the growth, force_rate_2,
+    # before 2026-12-22: 0, i.e. none sustained yet)
     rate = tuple(float(attrs.get(f"force_rate_{i}", float("nan"))) for i in (0, 1))
+    rate = (*rate, float(attrs.get("force_rate_2", 0.0)))
     loading = LoadingState(
         **{k: int(attrs[k]) if k in attrs else _COUNTER_DEFAULTS[k] for k in _COUNTERS},
         time=float(attrs["time"]),

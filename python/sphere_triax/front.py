@@ -134,7 +134,12 @@ def fineness(scene: Scene) -> tuple:
 
 
 def _without_step(scene: Scene) -> Scene:
-    solver = dataclasses.replace(scene.solver, max_strain_increment=1.0, richardson=False)
+    """The scene but for how it steps: the runs that one load-step extrapolation combines.
+    The step control by stiffening counts as stepping: a Richardson run has it off unless
+    it names it (scene.py), a plain one on by default."""
+    solver = dataclasses.replace(
+        scene.solver, max_strain_increment=1.0, richardson=False, stiffening_limit=0.0
+    )
     return dataclasses.replace(scene, solver=solver)
 
 
@@ -266,6 +271,12 @@ def _unsymmetrised_reference(
     cutbacks = sum(results[x.name].cost["cutbacks"] for x in group if results[x.name].completed)
     if cutbacks:
         how += f" ({cutbacks} cutbacks in these runs: their sequences are not exactly nested)"
+    controlled = [x.point for x in group if x.point in (p1, p2) and x.scene.solver.stiffening_limit]
+    if controlled:
+        how += (
+            f" (the step control by stiffening was on in {', '.join(sorted(set(controlled)))}: "
+            "where it shortened sub-steps, the sequences are not exactly nested)"
+        )
     how += later
     return Reference(loading, forces, how, (p1, p2), order)
 

@@ -201,12 +201,13 @@ class Solver:
     # up to one more try at the floor after a sub-step clipped at the interval's end.
     cutback_factor: float = 0.25
     # Step control by stiffening (after Bergan's current stiffness parameter): when the
-    # rate of the wall forces grew between the last two converged sub-steps faster than
-    # that of F ~ strain^2, the next one is at most as long as the load over which, at that
-    # growth, the rate grows by this factor (stepping.stiffening); 0 = off. For the
-    # stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
-    # fails (benchmarks/results/hard.md).
-    stiffening_limit: float = 0.0
+    # rate of the wall forces grew faster than that of F ~ strain^2 over each of the last
+    # two converged sub-steps, the next one is at most as long as the load over which, at
+    # the last growth, the rate grows by this factor (stepping.stiffening); 0 = off. For
+    # the stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
+    # fails (benchmarks/results/hard.md). On by default since 2026-12-22, off (0) when
+    # not given with richardson = true, whose pair of runs must nest.
+    stiffening_limit: float = 1.25
     # Largest strain increment of one sub-step (accuracy of the plastic time integration:
     # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
     # 0.005 differ by ~1 %, benchmarks/results/plastic_convergence.md).
@@ -576,6 +577,15 @@ def _resolve_loading(loading: Loading, given: set[str]) -> Loading:
     return ld
 
 
+def _resolve_solver(solver: Solver, given: set[str]) -> Solver:
+    """The keys whose default follows from others: a Richardson pair's sub-steps must nest,
+    so without a stiffening_limit of its own it has the step control off (a given limit is
+    refused by _validate)."""
+    if solver.richardson and "stiffening_limit" not in given:
+        return dataclasses.replace(solver, stiffening_limit=0.0)
+    return solver
+
+
 def scene_from_dict(data: dict[str, Any]) -> Scene:
     """Build and validate a scene from a parsed TOML document."""
     sections = {}
@@ -583,6 +593,8 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
         if name not in _SECTIONS:
             _fail(name, f"unknown section (known: {', '.join(_SECTIONS)})")
         sections[name] = _section(name, _SECTIONS[name], table)
+    if "solver" in sections:
+        sections["solver"] = _resolve_solver(sections["solver"], set(data["solver"]))
     scene = Scene(**sections)
     _validate(scene)
     if "loading" in sections:
@@ -602,6 +614,7 @@ def load_scene(path: str | Path) -> Scene:
 RECORDED_BEFORE = {
     ("mesh", "patch_refinement"): False,  # the patch zone, 2026-12-18 (session 9)
     ("solver", "cutback_factor"): 0.5,  # halving, until 2026-12-18 (session 10)
+    ("solver", "stiffening_limit"): 0.0,  # the key since 2026-12-19, on since 2026-12-22
 }
 
 

@@ -10,9 +10,10 @@ sub-step the step doubles back towards the nominal one unless Newton needed more
 its iterations, so one hard sub-step does not slow the rest of the run. A sub-step that
 fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported interval done again at
 half the nominal sub-step (:data:`INTERVAL_RETRIES` times), then stops the run cleanly, with
-every converged step kept: no crawl. With ``solver.stiffening_limit`` a converged sub-step
-also caps the next one by the growth of the wall-force rate beyond a power law (the stage-4
-onset), before Newton fails there.
+every converged step kept: no crawl. With ``solver.stiffening_limit`` (on by default) a
+converged sub-step also caps the next one by the growth of the wall-force rate beyond a
+power law, where it grew over the sub-step before too (the stage-4 onset), before Newton
+fails there.
 """
 
 from __future__ import annotations
@@ -97,10 +98,11 @@ class LoadingState:
     previous: ProblemState | None = None  # the converged state before, for the predictor
     wall_time: float = 0.0  # elapsed run time, s
     failed_iterations: int = 0  # since the last record (StepRecord.failed_iterations)
-    #: (|F(t) - F(t - dt)| / dt, t - dt / 2) of the last converged sub-step (N/s, the wall
-    #: forces as a vector; s): the force rate and the time it belongs to, for
-    #: solver.stiffening_limit; None before the first sub-step and after a reversal
-    force_rate: tuple[float, float] | None = None
+    #: (|F(t) - F(t - dt)| / dt, t - dt / 2, g) of the last converged sub-step (N/s, the
+    #: wall forces as a vector; s; -): the force rate, the time it belongs to and the growth
+    #: g that :func:`stiffening` measured with it, for solver.stiffening_limit; None before
+    #: the first sub-step and after a reversal
+    force_rate: tuple[float, float, float] | None = None
 
 
 def stiffening(rate, rate_new) -> float:
@@ -302,13 +304,28 @@ def run_loading(
                         float(np.linalg.norm(force_new - force_now)) / dt_try,
                         t - 0.5 * dt_try,
                     )
-                    g = stiffening(rate, rate_new)
+                    g_new = stiffening(rate, rate_new)
+                    # growth sustained over the last two sub-steps: a coarse contact's
+                    # force rate jumps by +-50 % from one sub-step to the next, as
+                    # facet quadrature points come into contact (hard cases 05, 06)
+                    g = g_new if rate is not None and rate[2] > 0 else 0.0
                     if g > 0:
                         # at the same growth, a sub-step of ln(limit) / g times the distance
                         # between the two middles sees it grow by `limit` (never below the
                         # floor)
-                        dt = max(floor, min(dt, math.log(limit) / g * (rate_new[1] - rate[1])))
-                    force_now, rate = force_new, rate_new
+                        capped = max(floor, math.log(limit) / g * (rate_new[1] - rate[1]))
+                        if capped < dt:
+                            dt = capped
+                            step_log.info(
+                                "step %d strain %.6f: the wall-force rate grew by %.3g beyond "
+                                "F ~ strain^2 (two sub-steps running); next sub-step at most "
+                                "%.3g strain (stiffening_limit)",
+                                k,
+                                strain_try,
+                                math.exp(g),
+                                dt / scene.time_scale(),
+                            )
+                    force_now, rate = force_new, (*rate_new, g_new)
                 continue
             problem.restore(state)
             if result.interrupted:  # the signal stopped Newton: not a failed step

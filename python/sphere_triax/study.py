@@ -100,6 +100,9 @@ class Preset:
             "richardson": self.richardson,
             "force_rtol": self.force_rtol,
             "tangent": self.tangent,
+            # the step sequences the presets were measured with (table1_presets.md): the
+            # paper preset's runs stay within 4.1 x their median cost per 0.01 without it
+            "stiffening_limit": 0.0,
         }
 
 

@@ -69,7 +69,7 @@ BUDGETS = {
     "case07_x100": (102, 9, 31),
     "case10": (113, 20, 0),
     "case12": (136, 15, 166),  # the interval retry: failed tries + the converged ones it redid
-    "case13": (210, 35, 0),  # solver.stiffening_limit = 1.25, the rule of 2026-12-20
+    "case13": (225, 40, 0),  # stiffening_limit = 1.25, the rule of 2026-12-22 (default)
 }
 
 
@@ -90,17 +90,21 @@ def assert_within_budget(case, outcome, problem):
 
 
 DEEP_1_1_1 = dict(rates=[1.0, 1.0, 1.0], final_strain=0.26, steps=13)
+PLAIN_STEPS = {"stiffening_limit": 0.0}  # the sub-steps as the budgets were measured
 
 
 @pytest.fixture(scope="module")
 def deep_triaxial_nu04():
-    return simulate(scene(material={"poisson": 0.4}, **DEEP_1_1_1))
+    """Without the step control by stiffening (on by default since 2026-12-22), so that
+    Newton fails at the stage-4 onset and the cut-backs must recover (case 13 has it on)."""
+    return simulate(scene(material={"poisson": 0.4}, solver=PLAIN_STEPS, **DEEP_1_1_1))
 
 
 def test_case01_deep_stage4_nu04(deep_triaxial_nu04):
-    """1:1:1 to strain 0.26 (stage 4), nu = 0.4. Stable: completes (every failed step
-    recovered by cutback), finite, the force rises monotonically and steeply in stage 4
-    (slope at the end > 10 x the slope at strain 0.1), equal forces within 5 %."""
+    """1:1:1 to strain 0.26 (stage 4), nu = 0.4, the step control by stiffening off.
+    Stable: completes (every failed step recovered by cutback), finite, the force rises
+    monotonically and steeply in stage 4 (slope at the end > 10 x the slope at strain 0.1),
+    equal forces within 5 %."""
     outcome, problem = deep_triaxial_nu04
     assert outcome.completed, outcome.message
     assert_within_budget("case01", outcome, problem)
@@ -404,32 +408,36 @@ def interval_costs(outcome):
 
 
 def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu04):
-    """Case 1's scene (to stage 4, reported every 0.02) with solver.stiffening_limit =
-    1.25. Without it the stage-4 onset (0.18-0.20: the force triples) takes a failed
-    attempt of the full 25 iterations and 5.2 times the median interval's iterations (the
-    fixture's run, asserted below so that this test shows what the control changes); with
-    it, no sub-step fails, no interval costs more than 5 times the median (issue 8, item 3,
-    stated there for wall time: here by Newton iterations, which the wall time follows),
-    and the run keeps to its budget. Its forces are no further from a run at sub-steps
-    of 0.0025 than the plain run's, or within 1 % of it, at every reported strain
-    (measured 2026-12-20, F_x: the same to 0.14, where the control does not act; -1.8 %
-    against -2.7 % at 0.16, -2.9 % against -3.4 % at 0.18, +0.29 % both at 0.20: the smaller
-    sub-steps carry less of the first-order load-step error; the largest interval 2.8 x the
-    median)."""
+    """Case 1's scene (to stage 4, reported every 0.02) with the default
+    solver.stiffening_limit = 1.25. Without it the stage-4 onset (0.18-0.20: the force
+    triples) takes a failed attempt of the full 25 iterations and 5.2 times the median
+    interval's iterations (the fixture's run, asserted below so that this test shows what
+    the control changes); with it, no sub-step fails, no interval costs more than 5 times
+    the median (issue 8, item 3, stated there for wall time: here by Newton iterations,
+    which the wall time follows), and the run keeps to its budget. Its forces are no
+    further from a run at sub-steps of 0.0025 than the plain run's, or within 1 % of it, at
+    every reported strain
+    (measured 2026-12-22, F_x: the same to 0.14, where the control does not act; -1.8 %
+    against -2.7 % at 0.16, -2.2 % against -3.4 % at 0.18, -0.50 % against +0.29 % at 0.20:
+    the smaller sub-steps carry less of the first-order load-step error; the largest
+    interval 2.5 x the median; 225 Newton iterations in 40 sub-steps)."""
     plain, _ = deep_triaxial_nu04
     costs = interval_costs(plain)
     assert sum(r.failed_iterations for r in plain.records) > 0
     assert costs.max() > 5 * np.median(costs)
-    outcome, problem = simulate(
-        scene(material={"poisson": 0.4}, solver={"stiffening_limit": 1.25}, **DEEP_1_1_1)
-    )
+    outcome, problem = simulate(scene(material={"poisson": 0.4}, **DEEP_1_1_1))
+    assert problem.scene.solver.stiffening_limit == 1.25
     assert outcome.completed, outcome.message
     assert_within_budget("case13", outcome, problem)
     costs = interval_costs(outcome)
     assert sum(r.failed_iterations for r in outcome.records) == 0
     assert costs.max() <= 5 * np.median(costs), costs
     fine, _ = simulate(
-        scene(material={"poisson": 0.4}, solver={"max_strain_increment": 0.0025}, **DEEP_1_1_1)
+        scene(
+            material={"poisson": 0.4},
+            solver={"max_strain_increment": 0.0025, **PLAIN_STEPS},
+            **DEEP_1_1_1,
+        )
     )
     F_ref, F_plain, F = (np.array([r.force for r in o.records[1:]]) for o in (fine, plain, outcome))
     error, error_plain = np.abs(F / F_ref - 1), np.abs(F_plain / F_ref - 1)
