@@ -44,7 +44,7 @@ container-check: setup
 clean:
 	rm -rf build results
 
-# The Table 1 matrix at the paper-grade preset (10-12 min on 2 idle cores; resumable), then the fits.
+# The Table 1 matrix at the paper-grade preset (10-13 min on 2 idle cores, table1_presets.md; resumable), then the fits.
 paper: setup
 	$(BIN)/mpirun -n 2 $(BIN)/sphere-triax study paper --out results/paper
 

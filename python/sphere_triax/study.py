@@ -101,7 +101,8 @@ class Preset:
             "force_rtol": self.force_rtol,
             "tangent": self.tangent,
             # the step sequences the presets were measured with (table1_presets.md): the
-            # paper preset's runs stay within 4.1 x their median cost per 0.01 without it
+            # paper preset's runs stay within 4.1-4.7 x their median cost per 0.01 without
+            # it, and with it take 3 % more Newton iterations for H 0.1 % higher (2026-12-22)
             "stiffening_limit": 0.0,
         }
 
