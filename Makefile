@@ -13,7 +13,7 @@ MPI_TEST_TIMEOUT ?= 600
 MPI_PYTEST = timeout --kill-after=30 $(MPI_TEST_TIMEOUT) $(BIN)/mpirun -n 2 $(BIN)/python -m \
 	pytest -q -p no:cacheprovider -m "not mpi and not hard_cases and not slow" -k "not hertz"
 
-.PHONY: setup run test test-mpi lint ctest container-check clean paper fig2
+.PHONY: setup run test test-mpi lint ctest docs container-check clean paper fig2
 
 setup: $(STAMP)
 
@@ -36,13 +36,17 @@ test-mpi: setup
 ctest: setup
 	cmake -S . -B build -DPython3_EXECUTABLE=$(abspath $(BIN)/python) && ctest --test-dir build --output-on-failure
 
+# The documentation (docs/: Sphinx + MyST) as HTML in docs/_build/html; warnings are errors.
+docs: setup
+	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
+
 # The Docker image (Debian trixie, DOLFINx 0.9) built and checked with a real engine: needs a
 # running dockerd (and root for the base image when it is missing); see containers/check.sh.
 container-check: setup
 	sh containers/check.sh
 
 clean:
-	rm -rf build results
+	rm -rf build results docs/_build
 
 # The Table 1 matrix at the paper-grade preset (10-13 min on 2 idle cores, table1_presets.md; resumable), then the fits.
 paper: setup

@@ -3,11 +3,11 @@
 # Finds a Python >= 3.12 on the PATH, else through pyenv; installs DOLFINx 0.11 from the
 # PyPI wheel dolfinx-solver-real (real PETSc with MUMPS, mpich), gmsh, h5py, numpy and this
 # project in editable mode with its dependencies (pyproject.toml: scipy, matplotlib, tqdm)
-# and its test extras.
+# and its test and docs extras (pytest, ruff; sphinx, myst-parser).
 #
 # SPHERE_TRIAX_SYSTEM_DOLFINX=1 (the container, Debian trixie's python3-dolfinx-real 0.9):
 # the venv sees the system's site-packages and only the project, tqdm when the system lacks
-# it, and the test tools are installed from PyPI.
+# it, and the test and docs tools are installed from PyPI.
 set -eu
 venv=${1:-.venv}
 system=${SPHERE_TRIAX_SYSTEM_DOLFINX:-0}
@@ -35,7 +35,8 @@ if [ "$system" = 1 ]; then
     fi
     "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-build-isolation \
         --no-deps -e .
-    "$venv/bin/python" -m pip install -q --disable-pip-version-check pytest ruff
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check pytest ruff \
+        sphinx myst-parser
     "$venv/bin/python" -c 'import tqdm' 2>/dev/null ||
         "$venv/bin/python" -m pip install -q --disable-pip-version-check tqdm
 else
@@ -47,6 +48,6 @@ else
     "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip
     "$venv/bin/python" -m pip install -q --disable-pip-version-check \
         dolfinx-solver-real==0.11.0.post0 gmsh==4.15.2 h5py numpy scipy matplotlib
-    "$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test]"
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test,docs]"
 fi
 "$venv/bin/python" -c 'import sphere_triax.compat, dolfinx, gmsh, h5py, tqdm; print("setup: DOLFINx", dolfinx.__version__, "ready in", __import__("sys").prefix)'
