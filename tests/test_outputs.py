@@ -71,9 +71,9 @@ def test_h5_datasets_carry_units(run_dir):
 
 
 def test_readme_schema_table_is_the_code_schema():
-    """One documented schema: the README's table lists exactly output.SCHEMA (name, units,
+    """One documented schema: docs/run-folder.md's table lists exactly output.SCHEMA (name, units,
     files, in order), so a column added in one place and not the other fails here."""
-    text = (REPO / "README.md").read_text()
+    text = (REPO / "docs" / "run-folder.md").read_text()
     table = text.split("<!-- curves-schema -->")[1]
     rows = [ln.split("|")[1:-1] for ln in table.strip().splitlines() if ln.startswith("| `")]
     readme = [(c.strip().strip("`"), u.strip(), f.strip()) for c, u, f, _ in rows]
