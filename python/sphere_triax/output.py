@@ -48,8 +48,8 @@ from sphere_triax.scene import Scene, scene_to_toml
 @dataclass(frozen=True)
 class Column:
     """One column of the curves: curves.h5 holds every column (its ``units`` attribute set),
-    curves.csv those with ``csv``. The README's schema table lists the same (a test keeps
-    them equal): add a column here and there."""
+    curves.csv those with ``csv``. The schema table of docs/run-folder.md lists the same (a
+    test keeps them equal): add a column here and there."""
 
     name: str
     units: str
