@@ -16,7 +16,7 @@ from mpi4py import MPI
 from conftest import NewtonFailsWhen, coarse_uniaxial
 from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
-from sphere_triax.stepping import INTERVAL_RETRIES
+from sphere_triax.step_policies import INTERVAL_RETRIES
 
 STRAIN = 0.06  # uniaxial, one wall, well into the plastic stage (yield ~0.001)
 

@@ -17,7 +17,8 @@ from mpi4py import MPI
 from sphere_triax.newton import StepResult
 from sphere_triax.progress import STEP_LOGGER
 from sphere_triax.scene import scene_from_dict
-from sphere_triax.stepping import INTERVAL_RETRIES, run_loading
+from sphere_triax.step_policies import INTERVAL_RETRIES
+from sphere_triax.stepping import run_loading
 
 MAX_SOLVES = 500  # a control that loops fails the test here instead of hanging
 
@@ -92,7 +93,7 @@ class ReadOuts:
 class StiffeningReadOuts(ReadOuts):
     """The wall force F_z = s exp(e / s) (e - s) + s^2 N at strain e of the stand-in's
     current state (s = ``scale``): its rate e exp(e / s) grows by e over every ``scale`` of
-    strain beyond the growth of a rate ~ e (F ~ e^2), which stepping.stiffening leaves
+    strain beyond the growth of a rate ~ e (F ~ e^2), which step_policies.stiffening leaves
     alone."""
 
     def __init__(self, problem, scale):
@@ -289,3 +290,52 @@ def test_stiffening_limit_stops_at_the_floor():
     steps = np.array([b - a for a, b in problem.tried])
     assert np.allclose(steps[:3], 0.01)
     assert len(steps) > 20 and np.allclose(steps[3:-1], 0.0025, rtol=1e-9), steps
+
+
+def _counters(outcome):
+    return [
+        (r.step, r.time, r.newton_iterations, r.substeps, r.cutbacks, r.failed_iterations)
+        for r in outcome.records
+    ]
+
+
+@pytest.mark.parametrize("case", ["stiffening", "cutbacks"])
+def test_a_run_stopped_between_sub_steps_resumes_on_the_same_sub_steps(case, signal_after):
+    """The LoadingState a signal leaves (outcome.state: the next sub-step, the counters, the
+    stiffening control's force rate; what a checkpoint stores) carries the stepping on
+    exactly: a stand-in run stopped at any of its signal checks and resumed from that state
+    on a fresh stand-in tries the uninterrupted run's sub-steps, bit for bit, and records
+    the same counters. 'stiffening': the control caps most sub-steps (StiffeningReadOuts,
+    limit 1.5); 'cutbacks': the barrier of test_every_factor_ends_past_a_barrier at a
+    quarter (cut-backs, no interval retry, whose halved nominal a resume does not keep)."""
+
+    def stand_in():
+        if case == "stiffening":
+            s = scene(final=0.1, steps=4, increment=0.01, max_cutbacks=8, stiffening=1.5)
+            problem = StandIn(s, lambda a, b: True)
+            problem.measurements = StiffeningReadOuts(problem, 0.01)
+            return problem
+        return StandIn(
+            scene(final=0.1, steps=4), lambda a, b: b <= 0.03 + 1e-12 or b - a <= 0.0125 + 1e-12
+        )
+
+    whole = stand_in()
+    reference = run_loading(whole)
+    assert reference.completed, reference.message
+    if case == "stiffening":
+        assert len(whole.tried) > 10  # capped: 10 sub-steps at the nominal 0.01
+    else:
+        assert sum(r.cutbacks for r in reference.records) > 0
+    checks = signal_after.calls
+    for stop in range(1, checks):
+        signal_after.calls, signal_after.stop = 0, stop
+        first = stand_in()
+        stopped = run_loading(first)
+        assert stopped.interrupted, stop
+        signal_after.stop = None
+        second = stand_in()
+        second.time = second.committed = stopped.state.time
+        resumed = run_loading(second, resume=(stopped.state, stopped.records))
+        assert resumed.completed, resumed.message
+        assert first.tried + second.tried == whole.tried, stop
+        assert _counters(resumed) == _counters(reference), stop

@@ -203,7 +203,7 @@ class Solver:
     # Step control by stiffening (after Bergan's current stiffness parameter): when the
     # rate of the wall forces grew faster than that of F ~ strain^2 over each of the last
     # two converged sub-steps, the next one is at most as long as the load over which, at
-    # the last growth, the rate grows by this factor (stepping.stiffening); 0 = off. For
+    # the last growth, the rate grows by this factor (step_policies.stiffening); 0 = off. For
     # the stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
     # fails (benchmarks/results/hard.md). On by default since 2026-12-22, off (0) when
     # not given with richardson = true, whose pair of runs must nest.

@@ -1,23 +1,31 @@
-"""Quasi-static load stepping with cutback and recovery.
+"""Quasi-static load stepping with cutback and recovery: a short controller over the
+policies of step_policies.py.
 
 The run must land exactly on the reported strains, survive hard steps and never advance a
 failed one. Each reported interval is split into equal sub-steps no larger than
 ``solver.max_strain_increment`` (so a run at half the increment refines every sub-step of
-the other exactly, which Richardson extrapolation needs). Each attempt starts from a
-checkpoint of the whole problem state; a diverged Newton solve restores it and tries again
-at ``solver.cutback_factor`` of the sub-step (a quarter by default). After a converged
-sub-step the step doubles back towards the nominal one unless Newton needed more than half
-its iterations, so one hard sub-step does not slow the rest of the run. A sub-step that
-fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported interval done again at
-half the nominal sub-step (:data:`INTERVAL_RETRIES` times), then stops the run cleanly, with
-every converged step kept: no crawl. With ``solver.stiffening_limit`` (on by default) a
-converged sub-step also caps the next one by the growth of the wall-force rate beyond a
-power law, where it grew over the sub-step before too (the stage-4 onset), before Newton
-fails there.
+the other exactly, which Richardson extrapolation needs; :class:`~sphere_triax.
+step_policies.Splitting`). Each attempt starts from a checkpoint of the whole problem
+state; a diverged Newton solve restores it and tries again at ``solver.cutback_factor`` of
+the sub-step (a quarter by default). After a converged sub-step the step doubles back
+towards the nominal one unless Newton needed more than half its iterations, so one hard
+sub-step does not slow the rest of the run (:class:`~sphere_triax.step_policies.CutBack`).
+A sub-step that fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported
+interval done again at half the nominal sub-step (:class:`~sphere_triax.step_policies.
+IntervalRetry`, :data:`~sphere_triax.step_policies.INTERVAL_RETRIES` times), then stops
+the run cleanly, with every converged step kept: no crawl. With
+``solver.stiffening_limit`` (on by default) a converged sub-step also caps the next one by
+the growth of the wall-force rate beyond a power law, where it grew over the sub-step
+before too (the stage-4 onset), before Newton fails there (:class:`~sphere_triax.
+step_policies.StiffeningControl`).
+
+Each Newton solve goes through a :data:`Solve` (default: the problem's own), so that a test
+can make chosen sub-steps fail without touching the problem.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time as _time
@@ -26,7 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sphere_triax import interrupt
+from sphere_triax import interrupt, step_policies
+from sphere_triax.newton import StepResult
 from sphere_triax.plastic_zones import PlasticZones
 from sphere_triax.progress import STEP_LOGGER
 from sphere_triax.solver import ParticleProblem, ProblemState
@@ -34,17 +43,6 @@ from sphere_triax.solver import ParticleProblem, ProblemState
 #: One line per sub-step (converged or cut back): plain progress, replaced by a bar on a
 #: terminal (progress.py).
 step_log = logging.getLogger(STEP_LOGGER)
-
-GROWTH = 2.0  # back towards the nominal sub-step after a converged one
-
-#: A reported interval whose sub-step reaches the floor of max_cutbacks halvings is done
-#: again from its start with half the nominal sub-step, up to this many times, before the
-#: run stops. Newton can meet a state that no smaller sub-step gets past, made by the path
-#: of the larger sub-steps before it (1:1:1 at 0.12 mm with the default poles and steps of
-#: 0.01 stopped at strain 0.0725, at 0.05 mm at 0.081; the same meshes at 0.005 complete:
-#: benchmarks/results/newton.md). A run that never reaches the floor is not affected, nor
-#: one with solver.max_cutbacks = 0 (no halving at all).
-INTERVAL_RETRIES = 2
 
 
 @dataclass
@@ -100,24 +98,9 @@ class LoadingState:
     failed_iterations: int = 0  # since the last record (StepRecord.failed_iterations)
     #: (|F(t) - F(t - dt)| / dt, t - dt / 2, g) of the last converged sub-step (N/s, the
     #: wall forces as a vector; s; -): the force rate, the time it belongs to and the growth
-    #: g that :func:`stiffening` measured with it, for solver.stiffening_limit; None before
-    #: the first sub-step and after a reversal
+    #: g that step_policies.stiffening measured with it, for solver.stiffening_limit
+    #: (StiffeningControl.last); None before the first sub-step and after a reversal
     force_rate: tuple[float, float, float] | None = None
-
-
-def stiffening(rate, rate_new) -> float:
-    """The growth g of the wall-force rate between two converged sub-steps beyond what a
-    power law F ~ strain^2 gives: ln(r_new / r) - ln(t_new / t), with (r, t) the rate over a
-    sub-step and the time of its middle (the rate over a sub-step is the derivative there,
-    to second order). The rate of F ~ strain^n grows like strain^(n - 1), so first contact
-    (Hertz, n = 1.5) and fully plastic contact (n = 1) give g <= 0 and leave the sub-step
-    alone; the stage-4 onset (the force triples within 0.01 of strain near 0.2) gives g
-    nearly ln(r_new / r). 0 when there is nothing to compare. The time counts from the
-    start of the run: after a reversal of the walls (where the rates start again) the
-    allowance is smaller than the strain since the reversal would give."""
-    if rate is None or rate[0] <= 0 or rate_new[0] <= 0 or rate[1] <= 0:
-        return 0.0
-    return math.log(rate_new[0] / rate[0]) - math.log(rate_new[1] / rate[1])
 
 
 @dataclass
@@ -172,6 +155,253 @@ def measure(
     )
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One Newton solve the stepping asks for: in reported interval ``step``, the sub-step
+    from strain ``strain_from`` to ``strain_to`` (of the load path), on the interval's
+    first pass (``retry`` 0) or its ``retry``-th redo (IntervalRetry)."""
+
+    step: int
+    strain_from: float
+    strain_to: float
+    retry: int = 0
+
+
+#: What run_loading calls for each sub-step: the problem (predicted, walls placed) and the
+#: attempt; returns Newton's result. A test hands run_loading its own, to make chosen
+#: sub-steps fail (tests/conftest.py FaultPlan).
+Solve = Callable[[ParticleProblem, Attempt], StepResult]
+
+
+def newton_solve(problem: ParticleProblem, attempt: Attempt) -> StepResult:
+    """The default :data:`Solve`: the problem's Newton."""
+    return problem.solve()
+
+
+@dataclass
+class Tally:
+    """The work since the last record (StepRecord's counters)."""
+
+    newton_iterations: int = 0  # of the kept sub-steps
+    substeps: int = 0
+    cutbacks: int = 0
+    failed_iterations: int = 0  # of the failed attempts and of the redone sub-steps
+
+    def converged(self, iterations: int) -> None:
+        self.newton_iterations += iterations
+        self.substeps += 1
+
+    def failed(self, iterations: int) -> None:
+        self.cutbacks += 1
+        self.failed_iterations += iterations
+
+    def redo_since(self, start: Tally) -> None:
+        """The interval is done again from where the tally was ``start``: its converged
+        sub-steps since are not kept, their iterations join the failed ones; cut-backs and
+        failed iterations stay counted."""
+        self.failed_iterations += self.newton_iterations - start.newton_iterations
+        self.newton_iterations, self.substeps = start.newton_iterations, start.substeps
+
+
+@dataclass
+class _IntervalStart:
+    """What an interval retry goes back to."""
+
+    state: ProblemState
+    previous: ProblemState | None
+    time: float
+    tally: Tally
+    force_rate: tuple[float, float, float] | None
+    force: np.ndarray | None
+
+
+@dataclass
+class _Stop:
+    """Why an interval ended before its target: the floor (``message``), or a signal."""
+
+    message: str = ""
+    signal: int = 0
+
+
+class _Stepper:
+    """One run's stepping state between sub-steps, and its two moves: a reported interval
+    (:meth:`interval`) and a sub-step in it (:meth:`sub_step`)."""
+
+    def __init__(self, problem, policies: step_policies.Policies, solve, on_substep, loading, t0):
+        self.problem, self.scene = problem, problem.scene
+        self.policies, self.solve, self.on_substep, self.t0 = policies, solve, on_substep, t0
+        self.t, self.dt, self.previous = loading.time, loading.dt, loading.previous
+        self.tally = Tally()
+        policies.stiffening.last = loading.force_rate
+        # the wall forces at the last converged state, for the force rate
+        self.force = problem.measurements.wall_forces() if policies.stiffening.on else None
+
+    def strain(self, t: float) -> float:
+        return self.scene.loading.strain_at(t / self.scene.time_scale())
+
+    def state(self, step: int, started: bool = True) -> LoadingState:
+        tally = self.tally
+        return LoadingState(
+            step=step,
+            time=self.t,
+            dt=self.dt,
+            started=started,
+            newton_iterations=tally.newton_iterations,
+            substeps=tally.substeps,
+            cutbacks=tally.cutbacks,
+            previous=self.previous,
+            wall_time=_time.perf_counter() - self.t0,
+            failed_iterations=tally.failed_iterations,
+            force_rate=self.policies.stiffening.last,
+        )
+
+    def begin(self, nominal: float, resumed: LoadingState | None, reversal: bool) -> None:
+        """The interval's start: the counters of a resumed one, else a reset of the
+        predictor and of the force rate where the walls reverse (do not extrapolate across
+        the turn), the first sub-step within [floor, nominal] and fresh counters."""
+        if resumed is not None:
+            self.tally = Tally(
+                resumed.newton_iterations,
+                resumed.substeps,
+                resumed.cutbacks,
+                resumed.failed_iterations,
+            )
+            return
+        if reversal:
+            self.previous = None
+            self.policies.stiffening.reset()
+        self.dt = self.policies.cut_back.first(self.dt, nominal)
+        self.tally = Tally()
+
+    def interval(self, k: int, target: float, strain: float, nominal: float, end: float):
+        """Sub-steps up to ``target`` (s, reported strain ``strain``); None once there,
+        else why not."""
+        policies, problem = self.policies, self.problem
+        retry = policies.retry
+        retry.begin()
+        start = _IntervalStart(
+            problem.checkpoint(),
+            self.previous,
+            self.t,
+            dataclasses.replace(self.tally),
+            policies.stiffening.last,
+            self.force,
+        )
+        while target - self.t > 1e-12 * end:
+            signum = interrupt.collective(problem.comm)
+            if signum:
+                return _Stop(signal=signum)
+            h = policies.splitting.clip(self.dt, self.t, target)
+            result = self.sub_step(k, h, nominal, retry.used)
+            if result.converged:
+                continue
+            if result.interrupted:  # the signal stopped Newton: not a failed step
+                return _Stop(signal=result.interrupted)
+            self.tally.failed(result.iterations)
+            step_log.info(
+                "step %d strain %.6f: diverged (reason %d) after %d iterations; cutback %d",
+                k,
+                self.strain(self.t + h),
+                result.reason,
+                result.iterations,
+                self.tally.cutbacks,
+            )
+            # the floor is tried before the interval gives up (a quarter can step past it)
+            h_next = policies.cut_back.after_failure(h, nominal, planned=self.dt)
+            if h_next is not None:
+                self.dt = h_next
+                continue
+            again = retry.after_floor(nominal)
+            if again is None:
+                self.dt = h  # a resume tries this sub-step again (with other options, say)
+                return _Stop(self.stop_message(h, result.reason, strain))
+            nominal = again
+            self.go_back(start)
+            self.dt = nominal
+            step_log.info(
+                "step %d: the floor was reached; the interval again from strain %.6f with "
+                "a nominal sub-step of %.3g strain (retry %d of %d)",
+                k,
+                self.strain(self.t),
+                nominal / self.scene.time_scale(),
+                retry.used,
+                retry.retries,
+            )
+        return None
+
+    def sub_step(self, k: int, h: float, nominal: float, retry: int):
+        """Newton from the converged state over ``h``; on success the run advances and the
+        next sub-step is chosen, on failure the state is restored."""
+        problem, policies = self.problem, self.policies
+        state = problem.checkpoint()
+        problem.predict(state, self.previous, self.t + h)
+        problem.set_time(self.t + h)
+        strain_to = self.strain(self.t + h)
+        result = self.solve(problem, Attempt(k, self.strain(self.t), strain_to, retry))
+        if not result.converged:
+            problem.restore(state)
+            return result
+        problem.commit()
+        self.previous = state
+        self.t += h
+        self.tally.converged(result.iterations)
+        step_log.info(
+            "step %d strain %.6f: converged (reason %d) in %d Newton iterations",
+            k,
+            strain_to,
+            result.reason,
+            result.iterations,
+        )
+        if self.on_substep is not None:
+            self.on_substep(k, self.t, strain_to, result.iterations)
+        self.dt = policies.cut_back.after_success(h, nominal, result.iterations)
+        if policies.stiffening.on:
+            force = problem.measurements.wall_forces()
+            rate = float(np.linalg.norm(force - self.force)) / h
+            cap = policies.stiffening.observe(rate, self.t - 0.5 * h)
+            self.force = force
+            if cap is not None:
+                cap = max(policies.cut_back.floor(nominal), cap)
+                if cap < self.dt:
+                    self.dt = cap
+                    step_log.info(
+                        "step %d strain %.6f: the wall-force rate grew by %.3g beyond "
+                        "F ~ strain^2 (two sub-steps running); next sub-step at most "
+                        "%.3g strain (stiffening_limit)",
+                        k,
+                        strain_to,
+                        math.exp(policies.stiffening.last[2]),
+                        self.dt / self.scene.time_scale(),
+                    )
+        return result
+
+    def go_back(self, start: _IntervalStart) -> None:
+        """The problem and the stepping as they were at the interval's start (the counters
+        aside: Tally.redo_since)."""
+        self.problem.restore(start.state)
+        self.problem.set_time(start.time)
+        self.previous, self.t = start.previous, start.time
+        self.policies.stiffening.last, self.force = start.force_rate, start.force
+        self.tally.redo_since(start.tally)
+
+    def stop_message(self, h: float, reason: int, target: float) -> str:
+        """Why the run stops at the floor: ``h`` failed with PETSc ``reason`` on the way
+        to the reported strain ``target``."""
+        ts, policies = self.scene.time_scale(), self.policies
+        retries = policies.retry.retries
+        return (
+            f"stopped at strain {self.strain(self.t):.6g} (target {target:.6g}): "
+            f"Newton did not converge (PETSc reason {reason}) at a sub-step of "
+            f"{h / ts:.3g} strain, the floor of {policies.cut_back.max_cutbacks} "
+            "halvings of the nominal one"
+            + (
+                f" (after {retries} retries of the interval at half the nominal sub-step)"
+                if retries
+                else ""
+            )
+        )
+
+
 def run_loading(
     problem: ParticleProblem,
     on_record: Callable[[StepRecord, RunOutcome, LoadingState], None] | None = None,
@@ -179,6 +409,7 @@ def run_loading(
     coarsen: int = 1,
     resume: tuple[LoadingState, list[StepRecord]] | None = None,
     on_substep: Callable[[int, float, float, int], None] | None = None,
+    solve: Solve | None = None,
 ) -> RunOutcome:
     """Drive the walls through the scene's reported strains; returns every converged record.
 
@@ -189,14 +420,11 @@ def run_loading(
     stepping goes on from; ``on_substep(step, time, strain, newton_iterations)`` each
     converged sub-step (progress.RunBar.substep; not collective). ``resume`` = (state,
     records so far) continues a run whose fields the problem already holds (a restored
-    checkpoint) exactly where it was. A signal (interrupt.py) stops the run at its last
-    converged state, on every rank."""
+    checkpoint) exactly where it was. ``solve`` (:data:`Solve`) does each Newton solve
+    (default: the problem's). A signal (interrupt.py) stops the run at its last converged
+    state, on every rank."""
     scene = problem.scene
-    comm = problem.comm
     report = scene.report_times()
-    targets = [t for t, _, _ in report]
-    strains = [e for _, e, _ in report]
-    segments = [seg for _, _, seg in report]
     outcome = RunOutcome(completed=False, message="")
     zones = PlasticZones(problem) if problem.history else None
     if resume is None:
@@ -211,185 +439,44 @@ def run_loading(
         t0 = _time.perf_counter() - loading.wall_time
         outcome.records = list(records)
         problem.set_time(loading.time)
-
-    t, dt, previous = loading.time, loading.dt, loading.previous
-    dt_max = coarsen * scene.solver.max_strain_increment * scene.time_scale()
-    max_cutbacks = scene.solver.max_cutbacks
-    cut = scene.solver.cutback_factor
-    hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
-    limit = scene.solver.stiffening_limit
-    rate = loading.force_rate
-    force_now = problem.measurements.wall_forces() if limit > 0 else None
-
-    def state_now(k, started=True):
-        return LoadingState(
-            k,
-            t,
-            dt,
-            started,
-            its_total,
-            substeps,
-            cutbacks,
-            previous,
-            _time.perf_counter() - t0,
-            its_failed,
-            rate,
-        )
-
-    def interrupted(k, signum):
-        strain_now = scene.loading.strain_at(t / scene.time_scale())
-        outcome.interrupted = signum
-        outcome.state = state_now(k)
-        outcome.message = (
-            f"interrupted by {interrupt.name(signum)} at strain {strain_now:.6g}; last "
-            f"reported step {outcome.records[-1].step} (resume continues from strain "
-            f"{strain_now:.6g})"
-        )
-        return outcome
-
-    for k in range(loading.step, len(targets) + 1):
-        target, strain = targets[k - 1], strains[k - 1]
-        previous_target = targets[k - 2] if k > 1 else 0.0
-        interval = target - previous_target
-        nominal = interval / (refine * max(1, math.ceil(interval / dt_max - 1e-9)))
-        floor = nominal / 2**max_cutbacks
-        if k == loading.step and loading.started:
-            its_total, substeps, cutbacks, its_failed = (
-                loading.newton_iterations,
-                loading.substeps,
-                loading.cutbacks,
-                loading.failed_iterations,
-            )
-        else:
-            if k > 1 and segments[k - 1] != segments[k - 2]:
-                previous = None  # the walls reverse: do not extrapolate across the turn
-                rate = None
-            dt = nominal if dt is None else min(max(dt, floor), nominal)
-            its_total = substeps = cutbacks = its_failed = 0
-        # the interval's start, for a retry at finer sub-steps (INTERVAL_RETRIES)
-        start = (problem.checkpoint(), previous, t, its_total, substeps, rate, force_now)
-        retries = INTERVAL_RETRIES if max_cutbacks > 0 else 0  # 0: the scene wants no halving
-        while target - t > 1e-12 * targets[-1]:
-            signum = interrupt.collective(comm)
-            if signum:
-                return interrupted(k, signum)
-            dt_try = min(dt, target - t)
-            # Do not leave a sliver smaller than a tenth of the step before the target.
-            if target - (t + dt_try) < 0.1 * dt_try:
-                dt_try = target - t
-            state = problem.checkpoint()
-            problem.predict(state, previous, t + dt_try)
-            problem.set_time(t + dt_try)
-            result = problem.solve()
-            strain_try = scene.loading.strain_at((t + dt_try) / scene.time_scale())
-            if result.converged:
-                problem.commit()
-                previous = state
-                t += dt_try
-                its_total += result.iterations
-                substeps += 1
-                step_log.info(
-                    "step %d strain %.6f: converged (reason %d) in %d Newton iterations",
-                    k,
-                    strain_try,
-                    result.reason,
-                    result.iterations,
-                )
-                if on_substep is not None:
-                    on_substep(k, t, strain_try, result.iterations)
-                dt = dt_try if result.iterations > hard else min(GROWTH * dt_try, nominal)
-                if limit > 0:
-                    force_new = problem.measurements.wall_forces()
-                    rate_new = (
-                        float(np.linalg.norm(force_new - force_now)) / dt_try,
-                        t - 0.5 * dt_try,
-                    )
-                    g_new = stiffening(rate, rate_new)
-                    # growth sustained over the last two sub-steps: a coarse contact's
-                    # force rate jumps by +-50 % from one sub-step to the next, as
-                    # facet quadrature points come into contact (hard cases 05, 06)
-                    g = g_new if rate is not None and rate[2] > 0 else 0.0
-                    if g > 0:
-                        # at the same growth, a sub-step of ln(limit) / g times the distance
-                        # between the two middles sees it grow by `limit` (never below the
-                        # floor)
-                        capped = max(floor, math.log(limit) / g * (rate_new[1] - rate[1]))
-                        if capped < dt:
-                            dt = capped
-                            step_log.info(
-                                "step %d strain %.6f: the wall-force rate grew by %.3g beyond "
-                                "F ~ strain^2 (two sub-steps running); next sub-step at most "
-                                "%.3g strain (stiffening_limit)",
-                                k,
-                                strain_try,
-                                math.exp(g),
-                                dt / scene.time_scale(),
-                            )
-                    force_now, rate = force_new, (*rate_new, g_new)
-                continue
-            problem.restore(state)
-            if result.interrupted:  # the signal stopped Newton: not a failed step
-                return interrupted(k, result.interrupted)
-            cutbacks += 1
-            its_failed += result.iterations
-            step_log.info(
-                "step %d strain %.6f: diverged (reason %d) after %d iterations; cutback %d",
-                k,
-                strain_try,
-                result.reason,
-                result.iterations,
-                cutbacks,
-            )
-            # the floor is tried before the interval gives up (a quarter can step past it);
-            # min: a sub-step at the floor stretched over a sliver before the target
-            # (dt_try > dt) is at the floor too, else it would be tried again and again
-            at_floor = min(dt, dt_try) <= floor * (1 + 1e-9)
-            if at_floor and retries > 0:
-                retries -= 1
-                nominal, floor = 0.5 * nominal, 0.5 * floor
-                state0, previous, t, its_start, substeps_start, rate, force_now = start
-                problem.restore(state0)
-                problem.set_time(t)
-                # cut-backs and failed iterations stay counted, and the converged work the
-                # retry discards joins the latter (the interval's sub-steps are redone)
-                its_failed += its_total - its_start
-                its_total, substeps = its_start, substeps_start
-                dt = nominal
-                step_log.info(
-                    "step %d: the floor was reached; the interval again from strain %.6f with "
-                    "a nominal sub-step of %.3g strain (retry %d of %d)",
-                    k,
-                    scene.loading.strain_at(t / scene.time_scale()),
-                    nominal / scene.time_scale(),
-                    INTERVAL_RETRIES - retries,
-                    INTERVAL_RETRIES,
-                )
-                continue
-            if at_floor:
-                dt = dt_try  # a resume tries this sub-step again (with other options, say)
-                outcome.state = state_now(k)
-                strain_now = scene.loading.strain_at(t / scene.time_scale())
+    policies = step_policies.from_scene(scene, refine, coarsen)
+    stepper = _Stepper(problem, policies, solve or newton_solve, on_substep, loading, t0)
+    end = report[-1][0]
+    for k in range(loading.step, len(report) + 1):
+        target, strain, segment = report[k - 1]
+        interval = target - (report[k - 2][0] if k > 1 else 0.0)
+        nominal = policies.splitting.nominal(interval)
+        resumed = loading if k == loading.step and loading.started else None
+        stepper.begin(nominal, resumed, reversal=k > 1 and segment != report[k - 2][2])
+        stop = stepper.interval(k, target, strain, nominal, end)
+        if stop is not None:
+            outcome.state = stepper.state(k)
+            outcome.message, outcome.interrupted = stop.message, stop.signal
+            if stop.signal:
+                strain_now = stepper.strain(stepper.t)
                 outcome.message = (
-                    f"stopped at strain {strain_now:.6g} (target {strain:.6g}): Newton did not "
-                    f"converge (PETSc reason {result.reason}) at a sub-step of "
-                    f"{dt_try / scene.time_scale():.3g} strain, the floor of {max_cutbacks} "
-                    "halvings of the nominal one"
-                    + (
-                        f" (after {INTERVAL_RETRIES} retries of the interval at half the "
-                        "nominal sub-step)"
-                        if INTERVAL_RETRIES and max_cutbacks > 0
-                        else ""
-                    )
+                    f"interrupted by {interrupt.name(stop.signal)} at strain {strain_now:.6g}; "
+                    f"last reported step {outcome.records[-1].step} (resume continues from "
+                    f"strain {strain_now:.6g})"
                 )
-                return outcome
-            dt = max(cut * dt_try, floor)
+            return outcome
+        tally = stepper.tally
         outcome.records.append(
-            measure(problem, zones, k, its_total, substeps, cutbacks, t0, its_failed)
+            measure(
+                problem,
+                zones,
+                k,
+                tally.newton_iterations,
+                tally.substeps,
+                tally.cutbacks,
+                t0,
+                tally.failed_iterations,
+            )
         )
-        its_total = substeps = cutbacks = its_failed = 0
-        outcome.state = state_now(k + 1, started=False)
+        stepper.tally = Tally()
+        outcome.state = stepper.state(k + 1, started=False)
         if on_record:
             on_record(outcome.records[-1], outcome, outcome.state)
     outcome.completed = True
-    outcome.message = f"completed: strain {strains[-1]:.6g} reached"
+    outcome.message = f"completed: strain {report[-1][1]:.6g} reached"
     return outcome

@@ -342,7 +342,7 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(case12_reference):
     """1:1:1 at 0.12 mm with the default pole zone (0.03 mm) and sub-steps of 0.01: on
     DOLFINx 0.11 the path of those sub-steps reaches a state at strain 0.0725 that no
     smaller sub-step gets past (Newton cycles at 1e-3 N down to the floor of 8 halvings;
-    without stepping.INTERVAL_RETRIES the run stopped there, front point
+    without step_policies.INTERVAL_RETRIES the run stopped there, front point
     h0.12_pole0.03_de0.01); the interval is done again from strain 0.05 at half the
     sub-step. On DOLFINx 0.9 (the container) the path passes that state: where Newton
     cycles depends on the last digits. Stable, whichever path the platform takes: the run
