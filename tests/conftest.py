@@ -128,13 +128,14 @@ def signal_after(monkeypatch) -> SignalAfter:
     return stand_in
 
 
-class NewtonFailsWhen:
-    """ParticleProblem.solve that reports a failed Newton solve, without running Newton,
-    for every sub-step ``fails(strain_from, strain_to, retried)`` picks (strains of the
-    load path; ``retried``: the run has gone back to a state below its furthest converged
-    strain, i.e. an interval retry, stepping.INTERVAL_RETRIES). Such a failure counts the
-    scene's max_newton_iterations, as a Newton stopped at its cap does. Every other
-    sub-step runs the real Newton.
+class FaultPlan:
+    """A stepping.Solve (``simulate(scene, solve=...)``, ``run_loading(problem, solve=...)``)
+    that reports a failed Newton solve, without running Newton, for every sub-step
+    ``fails(strain_from, strain_to, retried)`` picks (strains of the load path; ``retried``:
+    the sub-step is in a redo of its interval, stepping.Attempt.retry > 0, i.e. after an
+    interval retry, step_policies.INTERVAL_RETRIES). Such a failure counts the scene's
+    max_newton_iterations, as a Newton stopped at its cap does. Every other sub-step runs
+    the problem's Newton. ``failures``: how many it made fail (this process's runs).
 
     A failure picked by a rule is the same on every platform: the tests of the stepping's
     bookkeeping and recovery must not hang on where a real Newton happens to fail (DOLFINx
@@ -143,46 +144,14 @@ class NewtonFailsWhen:
     def __init__(self, fails):
         self.fails, self.failures = fails, 0
 
-    def install(self, monkeypatch) -> NewtonFailsWhen:
+    def __call__(self, problem, attempt):
         from sphere_triax.newton import StepResult  # noqa: PLC0415
-        from sphere_triax.solver import ParticleProblem  # noqa: PLC0415
 
-        rule = self
-        predict, solve, commit, restore = (
-            ParticleProblem.predict,
-            ParticleProblem.solve,
-            ParticleProblem.commit,
-            ParticleProblem.restore,
-        )
-
-        def strain(problem, t):
-            return problem.scene.loading.strain_at(t / problem.scene.time_scale())
-
-        def predict_(self, current, previous, t):
-            self._sub_step_from = strain(self, current.time)
-            return predict(self, current, previous, t)
-
-        def solve_(self):
-            retried = getattr(self, "_retried", False)
-            if rule.fails(self._sub_step_from, strain(self, self.time), retried):
-                rule.failures += 1
-                n = self.scene.solver.max_newton_iterations
-                return StepResult(False, n, -5, [1.0] * (n + 1))
-            return solve(self)
-
-        def commit_(self):
-            self._furthest = max(getattr(self, "_furthest", 0.0), strain(self, self.time))
-            return commit(self)
-
-        def restore_(self, state):
-            if strain(self, state.time) < getattr(self, "_furthest", 0.0) - 1e-12:
-                self._retried = True  # each problem (run) keeps its own
-            return restore(self, state)
-
-        for name, f in (("predict", predict_), ("solve", solve_), ("commit", commit_),
-                        ("restore", restore_)):  # fmt: skip
-            monkeypatch.setattr(ParticleProblem, name, f)
-        return self
+        if self.fails(attempt.strain_from, attempt.strain_to, attempt.retry > 0):
+            self.failures += 1
+            n = problem.scene.solver.max_newton_iterations
+            return StepResult(False, n, -5, [1.0] * (n + 1))
+        return problem.solve()
 
 
 def stop_halfway_and_resume(scene: Scene, out, signal_after: SignalAfter):

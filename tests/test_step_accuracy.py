@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import NewtonFailsWhen, coarse_uniaxial
+from conftest import FaultPlan, coarse_uniaxial
 from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
 from sphere_triax.step_policies import INTERVAL_RETRIES
@@ -72,23 +72,23 @@ def test_richardson_pair_and_columns(plain):
     assert abs(est - reference) < abs(r.force[2] - reference) / 3
 
 
-def coarse_half_fails(monkeypatch):
+def coarse_half_fails():
     """Newton 'fails' every sub-step of more than 0.015 strain: the coarse run of
     ``uniaxial(3, richardson=True)`` (sub-steps of 0.02) fails its first one, the fine run
-    (0.01) is the real run, at the default cap of 25 Newton iterations. Until 2026-12-20 a
-    cap of 12 made the coarse run fail, which held on DOLFINx 0.11 only: on 0.9 the fine
-    run's first sub-step takes 13 iterations and the coarse run's 14 (0.11: 8 and 24)."""
-    return NewtonFailsWhen(lambda a, b, retried: b - a > 0.015).install(monkeypatch)
+    (0.01) is the real run, at the default cap of 25 Newton iterations. (A real Newton at a
+    cap of 12 would make the coarse run fail on DOLFINx 0.11 only: on 0.9 the fine run's
+    first sub-step takes 13 iterations and the coarse run's 14; 0.11: 8 and 24.)"""
+    return FaultPlan(lambda a, b, retried: b - a > 0.015)
 
 
-def test_richardson_run_says_where_its_estimates_end(shared_tmp, monkeypatch):
+def test_richardson_run_says_where_its_estimates_end(shared_tmp):
     """A coarse run that stops (its first sub-step fails, and the scene allows no
     cut-back) leaves the fine run complete with NaN estimates past the coarse run's last
     strain, and the fine run's message and run.json say so instead of a bare
     "completed"."""
-    rule = coarse_half_fails(monkeypatch)
+    rule = coarse_half_fails()
     scene = uniaxial(3, richardson=True, max_cutbacks=0)
-    outcome, _ = simulate(scene, shared_tmp / "run")
+    outcome, _ = simulate(scene, shared_tmp / "run", solve=rule)
     assert MPI.COMM_WORLD.allreduce(rule.failures, op=MPI.MAX) == 1  # the coarse run's
     assert outcome.completed and not outcome.companion.completed
     assert np.all(np.isnan(outcome.records[-1].force_estimate))
@@ -99,15 +99,14 @@ def test_richardson_run_says_where_its_estimates_end(shared_tmp, monkeypatch):
     assert "twice the sub-step stopped at strain 0 " in summary["message"]
 
 
-def test_a_stopped_companion_s_failed_work_is_counted(monkeypatch):
+def test_a_stopped_companion_s_failed_work_is_counted():
     """The sweep's cost of that pair (sweep.run_cost) counts the coarse run's failed attempt
     (one cut-back, max_newton_iterations, after its last record at strain 0), and its time:
     the front would show the pair cheaper than it was."""
     from sphere_triax.sweep import run_cost  # noqa: PLC0415
 
-    coarse_half_fails(monkeypatch)
     scene = uniaxial(3, richardson=True, max_cutbacks=0)
-    outcome, problem = simulate(scene)
+    outcome, problem = simulate(scene, solve=coarse_half_fails())
     coarse, n = outcome.companion, scene.solver.max_newton_iterations
     assert len(coarse.records) == 1 and coarse.state.failed_iterations == n
     cost = run_cost(scene, outcome, problem, 1e3, MPI.COMM_WORLD)

@@ -14,7 +14,7 @@ from sphere_triax.mesh import build_octant
 from sphere_triax.output import RunWriter
 from sphere_triax.scene import Scene
 from sphere_triax.solver import ParticleProblem
-from sphere_triax.stepping import RunOutcome, run_loading
+from sphere_triax.stepping import RunOutcome, Solve, run_loading
 
 log = logging.getLogger("sphere_triax")
 
@@ -26,6 +26,7 @@ def simulate(
     extra_options: dict[str, str] | None = None,
     resume: bool = False,
     progress=None,
+    solve: Solve | None = None,
 ) -> tuple[RunOutcome, ParticleProblem]:
     """Run ``scene``; with ``out_dir`` write its result folder as the steps converge.
 
@@ -46,13 +47,26 @@ def simulate(
 
     ``progress`` (a progress.RunBar, on the process that shows it; None elsewhere) follows
     each run: the fine run of a Richardson pair, and before it its coarse run when the two
-    follow each other."""
+    follow each other.
+
+    ``solve`` (stepping.Solve) does each Newton solve of the run, or of both runs of a
+    Richardson pair (default: the problem's; a test's makes chosen sub-steps fail)."""
     if not scene.solver.richardson:
-        return _simulate(scene, out_dir, comm, extra_options, resume=resume, progress=progress)
+        return _simulate(
+            scene, out_dir, comm, extra_options, resume=resume, progress=progress, solve=solve
+        )
     if comm.size == 1:
         log.info("Richardson: the run at twice the sub-step first")
         coarse, problem = _simulate(
-            scene, None, comm, extra_options, refine=1, coarsen=2, progress=progress, label="2h"
+            scene,
+            None,
+            comm,
+            extra_options,
+            refine=1,
+            coarsen=2,
+            progress=progress,
+            label="2h",
+            solve=solve,
         )
         if coarse.interrupted:
             coarse.message = (
@@ -71,6 +85,7 @@ def simulate(
             resume=resume,
             progress=progress,
             label="h",
+            solve=solve,
         )
     fine_size = (comm.size + 1) // 2
     coarse_root = fine_size  # world rank of the coarse half's first process
@@ -88,9 +103,12 @@ def simulate(
             resume=resume,
             progress=progress,
             label="h (2h beside it)",
+            solve=solve,
         )
     else:
-        coarse, problem = _simulate(scene, None, half, extra_options, refine=1, coarsen=2)
+        coarse, problem = _simulate(
+            scene, None, half, extra_options, refine=1, coarsen=2, solve=solve
+        )
         comm.bcast(coarse, root=coarse_root)
         outcome = None
     outcome = comm.bcast(outcome, root=0)  # every process returns the fine run's outcome
@@ -134,11 +152,13 @@ def _simulate(
     resume=False,
     progress=None,
     label="run",
+    solve=None,
 ):
     """One run. ``refine``/``coarsen`` scale its sub-steps (see run_loading); ``companion``
     returns the coarse run of a Richardson pair, called once this run's steps are done,
     before the result folder is finished (the running curves lack the estimates).
-    ``resume``: from the checkpoint in ``out_dir``. ``progress``/``label``: its bar."""
+    ``resume``: from the checkpoint in ``out_dir``. ``progress``/``label``: its bar.
+    ``solve``: run_loading's."""
     t0 = time.perf_counter()
     octant = build_octant(scene, comm)
     problem = ParticleProblem(scene, octant, extra_options)
@@ -185,6 +205,7 @@ def _simulate(
         coarsen=coarsen,
         resume=None if restart is None else (restart.loading, restart.records),
         on_substep=None if progress is None else progress.substep,
+        solve=solve,
     )
     if companion is not None:  # collective with the coarse half: called even if interrupted
         outcome.companion = companion()

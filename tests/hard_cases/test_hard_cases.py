@@ -15,7 +15,7 @@ import pytest
 from dolfinx import fem
 from mpi4py import MPI
 
-from conftest import VENV_BIN, NewtonFailsWhen, mpirun, on_every_rank
+from conftest import VENV_BIN, FaultPlan, mpirun, on_every_rank
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -363,11 +363,11 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(case12_reference):
     assert np.all(np.abs(ratio - 1.0) < 0.02), ratio
 
 
-def test_case12b_interval_retry_restores_the_interval_start(caplog, monkeypatch):
+def test_case12b_interval_retry_restores_the_interval_start(caplog):
     """Case 12's scene, reported every 0.025 to 0.075, with a barrier that holds on every
-    platform: Newton 'fails' (conftest.NewtonFailsWhen) every sub-step ending past strain
-    0.0625 until the run goes back before its furthest state (below the real barrier, which
-    this scene meets near 0.0707 on DOLFINx 0.11 at the default force_rtol). The first pass
+    platform: Newton 'fails' (conftest.FaultPlan) every sub-step ending past strain 0.0625
+    until the interval is done again (below the real barrier, which this scene meets near
+    0.0707 on DOLFINx 0.11 at the default force_rtol). The first pass
     converges up to 0.0625 and fails from there down to the floor, every cut-back an injected
     failure; the interval is done again once, from strain 0.05 at half the nominal
     sub-step, and the run completes. The retry must restore the whole state at 0.05
@@ -381,16 +381,14 @@ def test_case12b_interval_retry_restores_the_interval_start(caplog, monkeypatch)
     import logging
 
     loading = dict(rates=[1.0, 1.0, 1.0], final_strain=0.075, steps=3)
-    rule = NewtonFailsWhen(lambda a, b, retried: b > 0.0625 + 1e-12 and not retried)
-    rule.install(monkeypatch)
+    rule = FaultPlan(lambda a, b, retried: b > 0.0625 + 1e-12 and not retried)
     with caplog.at_level(logging.INFO):
-        outcome, problem = simulate(scene(mesh=CASE12_MESH, **loading))
+        outcome, problem = simulate(scene(mesh=CASE12_MESH, **loading), solve=rule)
     assert outcome.completed, outcome.message
     assert caplog.text.count("the floor was reached; the interval again") == 1
     assert "the interval again from strain 0.050000" in caplog.text
     assert rule.failures > 0 and sum(r.cutbacks for r in outcome.records) == rule.failures
     assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
-    monkeypatch.undo()
     plain, _ = simulate(scene(mesh=CASE12_MESH, **{**loading, "final_strain": 0.05, "steps": 2}))
     assert np.allclose(outcome.records[2].force, plain.records[2].force, rtol=1e-9)
     half = scene(mesh=CASE12_MESH, solver={"max_strain_increment": 0.025 / 6}, **loading)
