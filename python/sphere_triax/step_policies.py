@@ -6,7 +6,8 @@
 - :class:`IntervalRetry`: an interval whose sub-step failed at the floor is done again from
   its start at half the nominal sub-step, a few times;
 - :class:`StiffeningControl`: the next sub-step capped where the wall-force rate grows
-  faster than F ~ strain^2 over two converged sub-steps.
+  faster than F ~ strain^2 over two converged sub-steps;
+- :class:`Tally`: the work counted between two records, and what a retry discards.
 
 The sub-step sizes are times of the load path (s), like everything stepping.py hands them;
 none of these needs a mesh or DOLFINx. :func:`from_scene` builds them from a scene: the one
@@ -181,6 +182,31 @@ class StiffeningControl:
             cap = math.log(self.limit) / growth * (time - self.last[1])
         self.last = (rate, time, growth)
         return cap
+
+
+@dataclass
+class Tally:
+    """The work since the last record (StepRecord's counters)."""
+
+    newton_iterations: int = 0  # of the kept sub-steps
+    substeps: int = 0
+    cutbacks: int = 0
+    failed_iterations: int = 0  # of the failed attempts and of the redone sub-steps
+
+    def converged(self, iterations: int) -> None:
+        self.newton_iterations += iterations
+        self.substeps += 1
+
+    def failed(self, iterations: int) -> None:
+        self.cutbacks += 1
+        self.failed_iterations += iterations
+
+    def redo_since(self, start: Tally) -> None:
+        """The interval is done again from where the tally was ``start``: its converged
+        sub-steps since are not kept, their iterations join the failed ones; cut-backs and
+        failed iterations stay counted."""
+        self.failed_iterations += self.newton_iterations - start.newton_iterations
+        self.newton_iterations, self.substeps = start.newton_iterations, start.substeps
 
 
 @dataclass

@@ -179,38 +179,13 @@ def newton_solve(problem: ParticleProblem, attempt: Attempt) -> StepResult:
 
 
 @dataclass
-class Tally:
-    """The work since the last record (StepRecord's counters)."""
-
-    newton_iterations: int = 0  # of the kept sub-steps
-    substeps: int = 0
-    cutbacks: int = 0
-    failed_iterations: int = 0  # of the failed attempts and of the redone sub-steps
-
-    def converged(self, iterations: int) -> None:
-        self.newton_iterations += iterations
-        self.substeps += 1
-
-    def failed(self, iterations: int) -> None:
-        self.cutbacks += 1
-        self.failed_iterations += iterations
-
-    def redo_since(self, start: Tally) -> None:
-        """The interval is done again from where the tally was ``start``: its converged
-        sub-steps since are not kept, their iterations join the failed ones; cut-backs and
-        failed iterations stay counted."""
-        self.failed_iterations += self.newton_iterations - start.newton_iterations
-        self.newton_iterations, self.substeps = start.newton_iterations, start.substeps
-
-
-@dataclass
 class _IntervalStart:
     """What an interval retry goes back to."""
 
     state: ProblemState
     previous: ProblemState | None
     time: float
-    tally: Tally
+    tally: step_policies.Tally
     force_rate: tuple[float, float, float] | None
     force: np.ndarray | None
 
@@ -231,7 +206,7 @@ class _Stepper:
         self.problem, self.scene = problem, problem.scene
         self.policies, self.solve, self.on_substep, self.t0 = policies, solve, on_substep, t0
         self.t, self.dt, self.previous = loading.time, loading.dt, loading.previous
-        self.tally = Tally()
+        self.tally = step_policies.Tally()
         policies.stiffening.last = loading.force_rate
         # the wall forces at the last converged state, for the force rate
         self.force = problem.measurements.wall_forces() if policies.stiffening.on else None
@@ -260,7 +235,7 @@ class _Stepper:
         predictor and of the force rate where the walls reverse (do not extrapolate across
         the turn), the first sub-step within [floor, nominal] and fresh counters."""
         if resumed is not None:
-            self.tally = Tally(
+            self.tally = step_policies.Tally(
                 resumed.newton_iterations,
                 resumed.substeps,
                 resumed.cutbacks,
@@ -271,7 +246,7 @@ class _Stepper:
             self.previous = None
             self.policies.stiffening.reset()
         self.dt = self.policies.cut_back.first(self.dt, nominal)
-        self.tally = Tally()
+        self.tally = step_policies.Tally()
 
     def interval(self, k: int, target: float, strain: float, nominal: float, end: float):
         """Sub-steps up to ``target`` (s, reported strain ``strain``); None once there,
@@ -384,6 +359,30 @@ class _Stepper:
         self.policies.stiffening.last, self.force = start.force_rate, start.force
         self.tally.redo_since(start.tally)
 
+    def record(self, k: int, zones) -> StepRecord:
+        """The record of reported step ``k``, reached; the counters start again."""
+        t = self.tally
+        record = measure(
+            self.problem,
+            zones,
+            k,
+            t.newton_iterations,
+            t.substeps,
+            t.cutbacks,
+            self.t0,
+            t.failed_iterations,
+        )
+        self.tally = step_policies.Tally()
+        return record
+
+    def interrupted(self, signum: int, outcome: RunOutcome) -> str:
+        """What the run says when ``signum`` stopped it."""
+        strain = self.strain(self.t)
+        return (
+            f"interrupted by {interrupt.name(signum)} at strain {strain:.6g}; last reported "
+            f"step {outcome.records[-1].step} (resume continues from strain {strain:.6g})"
+        )
+
     def stop_message(self, h: float, reason: int, target: float) -> str:
         """Why the run stops at the floor: ``h`` failed with PETSc ``reason`` on the way
         to the reported strain ``target``."""
@@ -451,29 +450,10 @@ def run_loading(
         stop = stepper.interval(k, target, strain, nominal, end)
         if stop is not None:
             outcome.state = stepper.state(k)
-            outcome.message, outcome.interrupted = stop.message, stop.signal
-            if stop.signal:
-                strain_now = stepper.strain(stepper.t)
-                outcome.message = (
-                    f"interrupted by {interrupt.name(stop.signal)} at strain {strain_now:.6g}; "
-                    f"last reported step {outcome.records[-1].step} (resume continues from "
-                    f"strain {strain_now:.6g})"
-                )
+            outcome.interrupted = stop.signal
+            outcome.message = stop.message or stepper.interrupted(stop.signal, outcome)
             return outcome
-        tally = stepper.tally
-        outcome.records.append(
-            measure(
-                problem,
-                zones,
-                k,
-                tally.newton_iterations,
-                tally.substeps,
-                tally.cutbacks,
-                t0,
-                tally.failed_iterations,
-            )
-        )
-        stepper.tally = Tally()
+        outcome.records.append(stepper.record(k, zones))
         outcome.state = stepper.state(k + 1, started=False)
         if on_record:
             on_record(outcome.records[-1], outcome, outcome.state)

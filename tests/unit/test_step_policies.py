@@ -18,6 +18,7 @@ from sphere_triax.step_policies import (
     IntervalRetry,
     Splitting,
     StiffeningControl,
+    Tally,
     from_scene,
     stiffening,
 )
@@ -234,6 +235,25 @@ def test_stiffening_control_validates():
     for bad in (1.0, 0.5, -2.0):
         with pytest.raises(ValueError):
             StiffeningControl(limit=bad)
+
+
+# ------------------------------------------------------------------------------ Tally
+
+
+def test_tally_counts_kept_and_failed_work_and_what_a_retry_discards():
+    """An interval: a sub-step converges in 3 iterations (the retry's start is taken here:
+    3 iterations, 1 sub-step), another in 4, one fails at the cap of 25. Then the interval
+    is done again from that start: the 4 iterations of the sub-step it discards join the
+    failed ones (25 + 4 = 29), the kept ones go back to (3, 1), the cut-back stays counted.
+    Every iteration is counted once: 3 + 29 = 3 + 4 + 25."""
+    tally = Tally()
+    tally.converged(3)
+    start = Tally(**vars(tally))
+    tally.converged(4)
+    tally.failed(25)
+    assert tally == Tally(newton_iterations=7, substeps=2, cutbacks=1, failed_iterations=25)
+    tally.redo_since(start)
+    assert tally == Tally(newton_iterations=3, substeps=1, cutbacks=1, failed_iterations=29)
 
 
 # ------------------------------------------------------------------------------ from_scene
