@@ -26,7 +26,7 @@ from mpi4py import MPI  # noqa: E402
 
 from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
 from sphere_triax.files import read_toml  # noqa: E402
-from sphere_triax.scene import Scene, SceneError, scene_from_dict  # noqa: E402
+from sphere_triax.scene import SECTIONS, Scene, SceneError, scene_from_dict  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -35,21 +35,37 @@ VENV_BIN = Path(sys.executable).parent
 COARSE_1_1_1 = REPO / "benchmarks" / "scenes" / "newton_1-1-1_h0.15_coarse.toml"
 
 
-def coarse_1_1_1(**solver) -> Scene:
+#: The sections of the numerical method, whose key names do not repeat across them.
+NUMERICS = ("newton", "stepping", "constitutive")
+
+
+def numerics(**keys) -> dict[str, dict]:
+    """Keys of the newton, stepping and constitutive sections given by name alone
+    (``max_strain_increment=0.01, tangent="symmetric"``), sorted into their sections."""
+    out: dict[str, dict] = {}
+    for key, value in keys.items():
+        section = next((s for s in NUMERICS if key in SECTIONS[s].__dataclass_fields__), None)
+        if section is None:
+            raise TypeError(f"{key} is not a key of [{'], ['.join(NUMERICS)}]")
+        out.setdefault(section, {})[key] = value
+    return out
+
+
+def coarse_1_1_1(**keys) -> Scene:
     """The Newton tests' coarse 1:1:1 scene (benchmarks/scenes/newton_1-1-1_h0.15_coarse.toml,
-    which `benchmarks/newton_budget.py --coarse` measures) with the ``solver`` keys given."""
+    which `benchmarks/newton_budget.py --coarse` measures) with the :func:`numerics` keys
+    given."""
     data = read_toml(COARSE_1_1_1, "scene file", SceneError)
-    data["solver"].update(solver)
+    for section, table in numerics(**keys).items():
+        data.setdefault(section, {}).update(table)
     return scene_from_dict(data)
 
 
-def coarse_uniaxial(
-    final_strain: float, steps: int, material=None, contact=None, **solver
-) -> Scene:
+def coarse_uniaxial(final_strain: float, steps: int, material=None, contact=None, **keys) -> Scene:
     """One wall (z) on the coarse mesh (0.15 mm, pole 0.05 mm), sy 100 MPa, nu 0.3 unless
     ``material`` says otherwise, the default contact unless ``contact`` does, no fields:
     the small plastic scene of the stepping, restart and return-map tests, with the
-    ``solver`` keys given."""
+    :func:`numerics` keys given."""
     return scene_from_dict(
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3, **(material or {})},
@@ -57,7 +73,7 @@ def coarse_uniaxial(
                         "steps": steps},
             "mesh": {"size": 0.15, "pole_size": 0.05},
             "contact": contact or {},
-            "solver": solver,
+            **numerics(**keys),
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
@@ -166,7 +182,7 @@ class NewtonFailsWhen:
             retried = getattr(self, "_retried", False)
             if rule.fails(self._sub_step_from, strain(self, self.time), retried):
                 rule.failures += 1
-                n = self.scene.solver.max_newton_iterations
+                n = self.scene.newton.max_iterations
                 return StepResult(False, n, -5, [1.0] * (n + 1))
             return solve(self)
 

@@ -21,10 +21,10 @@ I3 = np.eye(3)
 
 
 class MaterialPoint:
-    """``law`` at one point: NeoHookean (stress only) or J2Plasticity, with
-    ``substeps`` constitutive sub-increments or ``return_map = "midpoint"``."""
+    """``law`` at one point: NeoHookean (stress only) or J2Plasticity, with the radial or
+    the midpoint return (``return_map``)."""
 
-    def __init__(self, law, substeps: int = 1, return_map: str = "radial"):
+    def __init__(self, law, return_map: str = "radial"):
         self.law = law
         self.msh = mesh.create_unit_cube(MPI.COMM_SELF, 1, 1, 1, mesh.CellType.tetrahedron)
         cell = self.msh.basix_cell()
@@ -40,16 +40,11 @@ class MaterialPoint:
         if not isinstance(law, J2Plasticity):
             self.tau = fem.Expression(law.kirchhoff(self.F), pts)
             return
-        G_last, dep = self.G, 0.0
-        if substeps > 1:
-            G_last, dep = law.substep_metric(self.F0, self.F, self.G, substeps)
         start = self.F0 if return_map == "midpoint" else None
-        self.tau = fem.Expression(law.kirchhoff(self.F, G_last, start), pts)
-        #: the metric the last return starts from (G itself without sub-increments)
-        self.G_last = fem.Expression(G_last, pts)
-        self.G_new = fem.Expression(law.updated_metric(self.F, G_last, start), pts)
+        self.tau = fem.Expression(law.kirchhoff(self.F, self.G, start), pts)
+        self.G_new = fem.Expression(law.updated_metric(self.F, self.G, start), pts)
         self.ep_new = fem.Expression(
-            self.ep + dep + law.plastic_strain_increment(self.F, G_last, start), pts
+            self.ep + law.plastic_strain_increment(self.F, self.G, start), pts
         )
 
     def _eval(self, expr) -> np.ndarray:
@@ -61,10 +56,6 @@ class MaterialPoint:
         if F0 is not None:
             self.F0.value[:] = F0
         return self._eval(self.tau)
-
-    def start_metric(self) -> np.ndarray:
-        """The metric the last sub-increment's return starts from, at the current F0, F."""
-        return self._eval(self.G_last)
 
     def commit(self) -> tuple[np.ndarray, float]:
         """Advance the history to the current F; returns the new (G, eps_p)."""

@@ -49,7 +49,7 @@ steps = 2
 size = 0.25
 pole_size = 0.25
 degree = 1
-[solver]
+[stepping]
 max_strain_increment = 0.05
 max_cutbacks = 0
 [output]
@@ -333,13 +333,13 @@ def test_failed_jobs_are_kept_apart_and_retried_on_request(space, ranks):
     rank of a group fails its job; the other jobs still run, the world is not aborted."""
     (space / f"fail_{ranks}.toml").write_text(
         f'base = "scene.toml"\nranks_per_job = {ranks}\n[matrix]\n'
-        '"solver.max_newton_iterations" = [25, 1]\n"material.yield_stress" = [100.0, 200.0]\n'
+        '"newton.max_iterations" = [25, 1]\n"material.yield_stress" = [100.0, 200.0]\n'
     )
     good, raising = (
-        "solver.max_newton_iterations=25_material.yield_stress=100",
-        ("solver.max_newton_iterations=25_material.yield_stress=200"),
+        "newton.max_iterations=25_material.yield_stress=100",
+        ("newton.max_iterations=25_material.yield_stress=200"),
     )
-    newton = [f"solver.max_newton_iterations=1_material.yield_stress={s}" for s in (100, 200)]
+    newton = [f"newton.max_iterations=1_material.yield_stress={s}" for s in (100, 200)]
     out = space / f"fail_{ranks}"
     args = (f"fail_{ranks}.toml", "--out", str(out))
     proc = _batch(space, 2, *args, env=_env(space, FAIL=raising))
@@ -501,30 +501,62 @@ def test_a_matrix_applies_to_each_listed_scene(tmp_path):
     (tmp_path / "sub" / "b.toml").write_text(SCENE.replace("final_strain = 0.1", ""))
     (tmp_path / "x.toml").write_text(
         'scenes = ["a.toml", "sub/b.toml"]\n[matrix.material]\npoisson = [0.3, 0.4]\n'
-        "[matrix.solver.petsc_options]\nsnes_max_it = [40]\n"
+        "[matrix.newton.petsc_options]\nsnes_max_it = [40]\n"
     )
     batch = load_batch(tmp_path / "x.toml")
     assert [j.name for j in batch.jobs] == [
-        "a_material.poisson=0.3_solver.petsc_options.snes_max_it=40",
-        "a_material.poisson=0.4_solver.petsc_options.snes_max_it=40",
-        "b_material.poisson=0.3_solver.petsc_options.snes_max_it=40",
-        "b_material.poisson=0.4_solver.petsc_options.snes_max_it=40",
+        "a_material.poisson=0.3_newton.petsc_options.snes_max_it=40",
+        "a_material.poisson=0.4_newton.petsc_options.snes_max_it=40",
+        "b_material.poisson=0.3_newton.petsc_options.snes_max_it=40",
+        "b_material.poisson=0.4_newton.petsc_options.snes_max_it=40",
     ]
     assert [j.scene.material.poisson for j in batch.jobs] == [0.3, 0.4, 0.3, 0.4]
-    assert all(j.scene.solver.petsc_options == {"snes_max_it": "40"} for j in batch.jobs)
+    assert all(j.scene.newton.petsc_options == {"snes_max_it": "40"} for j in batch.jobs)
+    assert batch.notes == ()
     assert all(j.scene.material.yield_stress == 100.0 for j in batch.jobs)  # the base's
     # The base's given keys stay given: b.toml leaves final_strain to its default (0.2).
     assert [j.scene.loading.final_strain for j in batch.jobs] == [0.1, 0.1, 0.2, 0.2]
     assert batch.jobs[2].scene_file == (tmp_path / "sub" / "b.toml").resolve()
 
 
+def test_old_key_names_in_a_batch_give_the_scenes_of_the_new_names(tmp_path):
+    """A batch of old key names (its scene's [solver] section, its matrix's dotted keys)
+    gives the scenes of the new names, with one note per key, once each; its jobs keep the
+    names as given, so the folders of its earlier runs are found again."""
+    (tmp_path / "old.toml").write_text(
+        SCENE.replace("[stepping]", "[contact]\naugmented_lagrangian = false\n[solver]")
+    )
+    (tmp_path / "new.toml").write_text(SCENE)
+    (tmp_path / "old.b.toml").write_text(
+        'scenes = ["old.toml"]\n[matrix]\n"solver.max_strain_increment" = [0.05, 0.025]\n'
+        "[matrix.solver.petsc_options]\nsnes_max_it = [40]\n"
+    )
+    (tmp_path / "new.b.toml").write_text(
+        'scenes = ["new.toml"]\n[matrix]\n"stepping.max_strain_increment" = [0.05, 0.025]\n'
+        "[matrix.newton.petsc_options]\nsnes_max_it = [40]\n"
+    )
+    old, new = load_batch(tmp_path / "old.b.toml"), load_batch(tmp_path / "new.b.toml")
+    assert [j.scene for j in old.jobs] == [j.scene for j in new.jobs]
+    assert [j.scene.stepping.max_strain_increment for j in old.jobs] == [0.05, 0.025]
+    assert old.jobs[0].name == (
+        "old_solver.max_strain_increment=0.05_solver.petsc_options.snes_max_it=40"
+    )
+    assert old.notes == (
+        "solver.max_strain_increment is now stepping.max_strain_increment",
+        "solver.petsc_options is now newton.petsc_options",
+        "contact.augmented_lagrangian was removed (false is the only behaviour)",
+        "solver.max_cutbacks is now stepping.max_cutbacks",
+    )
+    assert new.notes == ()
+
+
 def test_job_names_are_readable_safe_and_unique():
     rates = {"material.yield_stress": 200.0, "loading.rates": [1.0, 1.0, 0.5]}
     assert job_name(None, rates) == "material.yield_stress=200_loading.rates=1-1-0.5"
-    assert job_name("a", {"solver.rtol": 1e-10}) == "a_solver.rtol=1e-10"
+    assert job_name("a", {"newton.rtol": 1e-10}) == "a_newton.rtol=1e-10"
     assert job_name(None, {"material.young": 0.1 + 0.2}) == "material.young=0.30000000000000004"
     assert job_name("../x y", {}) == "_._x_y"
-    assert job_name(None, {"solver.line_search": "bt"}) == "solver.line_search=bt"
+    assert job_name(None, {"newton.line_search": "bt"}) == "newton.line_search=bt"
     many = {"loading.output_strains": [round(0.001 * k, 3) for k in range(1, 200)]}
     other = {"loading.output_strains": [round(0.001 * k, 3) for k in range(1, 201)]}
     a, b = job_name(None, many), job_name(None, other)
@@ -541,8 +573,27 @@ BAD = [
      "give a dotted scene key"),
     ("too_deep", {"b.toml": '{base}[matrix]\n"material.young.x" = [1.0]\n'}, (),
      "has no sub-keys"),
-    ("bad_petsc_key", {"b.toml": '{base}[matrix]\n"solver.petsc_options.snse_max_it" = [1]\n'},
+    ("bad_petsc_key", {"b.toml": '{base}[matrix]\n"newton.petsc_options.snse_max_it" = [1]\n'},
      (), "unknown PETSc option family 'snse'"),
+    ("old_bad_petsc_key",
+     {"b.toml": '{base}[matrix]\n"solver.petsc_options.snse_max_it" = [1]\n'}, (),
+     "matrix \"solver.petsc_options.snse_max_it\": unknown PETSc option family 'snse'"),
+    ("old_unknown_key", {"b.toml": '{base}[matrix]\n"solver.max_iterations" = [1]\n'}, (),
+     "solver.max_iterations: unknown key ([solver] was split"),
+    ("old_and_new_name",
+     {"b.toml": '{base}[matrix]\n"solver.rtol" = [1e-9]\n"newton.rtol" = [1e-8]\n'}, (),
+     'the same scene key as matrix "solver.rtol"'),
+    ("removed_key_value",
+     {"b.toml": '{base}[matrix]\n"contact.augmented_lagrangian" = [false, true]\n'}, (),
+     "contact.augmented_lagrangian = true: removed (measured, not adopted: "
+     "docs/decisions/removed-augmented-lagrangian.md); delete the key"),
+    ("removed_key_in_scene",
+     {"b.toml": 'scenes = ["x.toml"]\n', "x.toml": "[solver]\nconstitutive_substeps = 2\n"},
+     (), "solver.constitutive_substeps = 2: removed"),
+    ("old_and_new_in_scene",
+     {"b.toml": 'scenes = ["x.toml"]\n',
+      "x.toml": "[solver]\nrichardson = true\n[stepping]\nrichardson = false\n"},
+     (), "stepping.richardson: given twice"),
     ("empty_matrix", {"b.toml": "{base}[matrix]\n"}, (), "[matrix] is empty"),
     ("no_matrix", {"b.toml": "{base}"}, (), "base needs a [matrix]"),
     ("matrix_not_table", {"b.toml": '{base}matrix = 3\n'}, (), "matrix: must be a table"),

@@ -52,7 +52,7 @@ def test_load_substeps_by_hand():
     each, 60. Output strains 0.005, 0.1: 1 + ceil(0.095 / 0.01) = 11. A path 0.1 -> 0.05
     with steps 2 (increment 0.05): 0.05, 0.1, 0.05 at 0.01 each: 5 + 5 + 5 = 15."""
     assert load_substeps(scene_from_dict({})) == 20
-    assert load_substeps(scene_from_dict({"solver": {"max_strain_increment": 0.004}})) == 60
+    assert load_substeps(scene_from_dict({"stepping": {"max_strain_increment": 0.004}})) == 60
     assert load_substeps(scene_from_dict({"loading": {"output_strains": [0.005, 0.1]}})) == 11
     assert load_substeps(scene_from_dict({"loading": {"path": [0.1, 0.05], "steps": 2}})) == 15
 

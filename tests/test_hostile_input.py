@@ -109,7 +109,7 @@ CASES = [
         ("output.checkpoint_interval", ">= 0"),
     ),
     ("quadrature", *_scene("[mesh]\nquadrature_degree = 20"), ("mesh.quadrature_degree", "12")),
-    ("line-search", *_scene("[solver]\nline_search = 'none'"), ("solver.line_search", "bt")),
+    ("line-search", *_scene("[newton]\nline_search = 'none'"), ("newton.line_search", "bt")),
     (
         "output-strains-beyond-final",
         *_scene("[loading]\nfinal_strain = 0.1\noutput_strains = [0.05, 0.2]"),
@@ -127,22 +127,22 @@ CASES = [
     ),
     (
         "petsc-key-dash",
-        *_scene("[solver.petsc_options]\n'-snes_monitor' = ''"),
-        ("solver.petsc_options.-snes_monitor", "leading '-'"),
+        *_scene("[newton.petsc_options]\n'-snes_monitor' = ''"),
+        ("newton.petsc_options.-snes_monitor", "leading '-'"),
     ),
     (
         "petsc-key-quote",  # it would break the resolved scene.toml, which --resume reads
-        *_scene("[solver.petsc_options]\n'snes_a\"b' = 1"),
-        ('solver.petsc_options.snes_a"b', "not a PETSc option name"),
+        *_scene("[newton.petsc_options]\n'snes_a\"b' = 1"),
+        ('newton.petsc_options.snes_a"b', "not a PETSc option name"),
     ),
     (
         "petsc-key-family",
-        *_scene("[solver.petsc_options]\nsnse_max_it = 3"),
-        ("solver.petsc_options.snse_max_it", "unknown PETSc option family"),
+        *_scene("[newton.petsc_options]\nsnse_max_it = 3"),
+        ("newton.petsc_options.snse_max_it", "unknown PETSc option family"),
     ),
     (
         "petsc-value-table",
-        *_scene("[solver.petsc_options]\nsnes_max_it = {a = 1}"),
+        *_scene("[newton.petsc_options]\nsnes_max_it = {a = 1}"),
         ("snes_max_it", "scalar"),
     ),
     (
@@ -152,7 +152,7 @@ CASES = [
     ),
     (
         "sub-steps",
-        *_scene("[solver]\nmax_strain_increment = 1e-9"),
+        *_scene("[stepping]\nmax_strain_increment = 1e-9"),
         ("too big to run", "load sub-steps"),
     ),
     (

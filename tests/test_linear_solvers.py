@@ -22,7 +22,7 @@ def test_gamg_matches_mumps():
                 "material": {"yield_stress": 100.0},
                 "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.04, "steps": 2},
                 "mesh": {"size": 0.15, "pole_size": 0.15},
-                "solver": {"linear_solver": ls},
+                "newton": {"linear_solver": ls},
             }
         )
         outcome, _ = simulate(scene)
@@ -37,7 +37,7 @@ def _tiny_elastic_scene(linear_solver: str):
         {
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.01, "steps": 1},
             "mesh": {"size": 0.2, "pole_size": 0.2},
-            "solver": {"linear_solver": linear_solver},
+            "newton": {"linear_solver": linear_solver},
         }
     )
 
@@ -49,7 +49,7 @@ def test_auto_picks_by_size_and_records_the_choice(shared_tmp, monkeypatch):
 
     from sphere_triax import newton
 
-    assert scene_from_dict({}).solver.linear_solver == "auto"
+    assert scene_from_dict({}).newton.linear_solver == "auto"
     ranks = min(MPI.COMM_WORLD.size, 2)
     outcome, problem = simulate(_tiny_elastic_scene("auto"), shared_tmp / "small")
     MPI.COMM_WORLD.barrier()  # run.json is written on rank 0

@@ -1,4 +1,4 @@
-"""The midpoint return (solver.return_map = "midpoint") at one material point: the UFL law
+"""The midpoint return (constitutive.return_map = "midpoint") at one material point: the UFL law
 against an independent numpy transcription, and its order of accuracy along a turning
 finite-strain path against a reference made by a different method (radial return at 16000
 steps, Richardson-extrapolated). Last, a midpoint run resumed from its checkpoint (serial

@@ -34,7 +34,7 @@ steps = 2
 [mesh]
 size = 0.15
 pole_size = 0.05
-[solver]
+[stepping]
 max_strain_increment = 0.01
 richardson = true
 [output]

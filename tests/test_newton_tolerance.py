@@ -1,4 +1,4 @@
-"""Newton's convergence stated relative to the load (solver.force_rtol, issue 8 item 2).
+"""Newton's convergence stated relative to the load (newton.force_rtol).
 
 The reference is the same run converged to the default absolute tolerance (1e-6 N, which
 moves the forces by ~1e-9): the relative test must save iterations and must not move the

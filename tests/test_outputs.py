@@ -116,7 +116,7 @@ def test_stopped_run_keeps_converged_steps(shared_tmp):
     tmp_path = shared_tmp
     scene = tmp_path / "scene.toml"
     if MPI.COMM_WORLD.rank == 0:
-        scene.write_text(SCENE + "\n[solver]\nmax_newton_iterations = 1\nmax_cutbacks = 0\n")
+        scene.write_text(SCENE + "\n[newton]\nmax_iterations = 1\n[stepping]\nmax_cutbacks = 0\n")
     MPI.COMM_WORLD.barrier()
     assert main(["run", str(scene), "--out", str(tmp_path / "out"), "-q"]) == 1
     summary = json.loads((tmp_path / "out" / "run.json").read_text())

@@ -27,7 +27,7 @@ def _problem(**loading):
             "loading": loading,
             "mesh": {"size": 0.15, "pole_size": 0.15},
             # tight tolerances: the quadratic tail must show over several iterations
-            "solver": {"rtol": 1e-10, "atol": 1e-9},
+            "newton": {"rtol": 1e-10, "atol": 1e-9},
         }
     )
     return ParticleProblem(scene, build_octant(scene))

@@ -39,7 +39,7 @@ steps = 2
 size = 0.25
 pole_size = 0.25
 degree = 1
-[solver]
+[stepping]
 max_strain_increment = 0.05
 [output]
 field_interval = 0

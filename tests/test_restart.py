@@ -28,6 +28,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import h5py
@@ -44,7 +45,7 @@ from conftest import (
 )
 from sphere_triax.cli import main
 from sphere_triax.run_folder import can_resume, existing_results
-from sphere_triax.scene import load_scene
+from sphere_triax.scene import MOVED_KEYS, RUN_FORMAT, load_scene
 
 pytestmark = [
     pytest.mark.mpi,
@@ -63,7 +64,7 @@ steps = 5
 [mesh]
 size = 0.15
 degree = 2
-[solver]
+[stepping]
 max_strain_increment = 0.005
 [output]
 field_interval = 2
@@ -356,7 +357,7 @@ def test_a_richardson_run_resumes_its_fine_run_and_reruns_the_coarse_one(workspa
     resume runs the coarse companion again and the fine run from its checkpoint; the
     extrapolated forces and their errors match the uninterrupted pair's."""
     scene = workspace / "richardson.toml"
-    scene.write_text(SCENE.replace("[solver]", "[solver]\nrichardson = true"))
+    scene.write_text(SCENE.replace("[stepping]", "[stepping]\nrichardson = true"))
     ref = _cli("run", scene, "--out", workspace / "richardson_reference", "-q")
     assert ref.returncode == 0, ref.stderr
     out = workspace / "richardson"
@@ -493,7 +494,7 @@ def test_a_checkpoint_written_on_two_processes_restores_on_one(tmp_path):
     fill_known_values(expected)
     restart = checkpoint.restore(path, problem)
     assert np.allclose(problem.u.x.array, expected.u.x.array, rtol=0, atol=1e-14)
-    assert problem.u_start is None  # constitutive_substeps = 1
+    assert problem.u_start is None  # the radial return
     for name, f in problem.history.items():
         assert np.allclose(f.x.array, expected.history[name].x.array, rtol=0, atol=1e-14), name
     loading = restart.loading
@@ -542,29 +543,39 @@ def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
     assert np.allclose(_wall_forces(resumed), _wall_forces(reference), rtol=1e-9, atol=1e-9)
 
 
-def test_a_run_with_the_contact_multiplier_resumes_on_its_uninterrupted_curve(
-    shared_tmp, signal_after
-):
-    """contact.augmented_lagrangian keeps the wall traction of the last converged sub-step
-    as a multiplier (contact.py); the checkpoint stores it beside the displacement. At a
-    soft penalty (c = 1, where the multiplier moves the force by ~10 %) a run stopped by a
-    signal halfway and resumed ends on the uninterrupted forces (a resume that started from
-    lambda = 0 would not)."""
-    contact = {"penalty_factor": 1.0, "augmented_lagrangian": True}
-    scene = coarse_uniaxial(0.04, 4, contact=contact, max_strain_increment=0.01)
-    reference, _, resumed = stop_halfway_and_resume(scene, shared_tmp / "multiplier", signal_after)
-    assert np.allclose(_wall_forces(resumed), _wall_forces(reference), rtol=1e-9, atol=1e-9)
+def as_format_1(text: str, drop: str | None = None) -> str:
+    """A resolved scene as the tool wrote it in run-folder format 1: Newton, stepping and
+    return-map keys under their old names in one [solver] section; without key ``drop``."""
+    data = tomllib.loads(text)
+    old = {new: old for old, new in MOVED_KEYS.items()}
+    solver = {}
+    for section in ("newton", "stepping", "constitutive"):
+        for key, value in data.pop(section).items():
+            solver[old[f"{section}.{key}"].partition(".")[2]] = value
+    data["solver"] = solver
+    lines = []
+    for section, table in data.items():
+        lines.append(f"[{section}]")
+        for key, value in table.items():
+            if key != drop and not isinstance(value, dict):
+                lines.append(f"{key} = {json.dumps(value)}")
+        for key, value in table.items():
+            if isinstance(value, dict):
+                lines.append(f"[{section}.{key}]")
+                lines += [f"{k} = {json.dumps(v)}" for k, v in value.items()]
+    return "\n".join(lines) + "\n"
 
 
-def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after):
-    """A checkpoint records the resolved scene with every key of its day. One written
-    before a key existed (here: its scene text without solver.stiffening_limit, the digest
-    made again, as a run of 2026-12-18 wrote it) reads as the run it was, without the
-    control (scene.RECORDED_BEFORE): it resumes a scene that names stiffening_limit = 0
-    and ends on the uninterrupted forces, and is refused for a scene of today's default
-    (1.25), which is another run; so is one whose recorded scene differs in a value."""
+def test_a_run_folder_of_format_1_resumes(shared_tmp, signal_after):
+    """A run folder of format 1 (no "format" in run.json, no run_format in the checkpoint)
+    records its scene with the [solver] section, and one written before a key existed
+    without it (here: stiffening_limit): it reads as the run it was, without the control
+    (scene.FORMAT_1_VALUES), so it resumes a scene that names stiffening_limit = 0 in
+    [stepping], from the command line's check (run_folder) to the checkpoint's, and ends on
+    the uninterrupted forces; it is refused for a scene of today's default (1.25), which is
+    another run, and so is one whose recorded scene differs in a value."""
     from sphere_triax.checkpoint import CheckpointError  # noqa: PLC0415
-    from sphere_triax.run_folder import scene_digest  # noqa: PLC0415
+    from sphere_triax.run_folder import prepare_run_folder, scene_digest  # noqa: PLC0415
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
     scene = coarse_uniaxial(0.04, 2, stiffening_limit=0.0)
@@ -572,7 +583,8 @@ def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after
     half = signal_after.calls // 2
 
     def stopped_run(name, edit, scene=scene):
-        """The run stopped halfway, its checkpoint's scene record edited by ``edit``."""
+        """The run stopped halfway, its folder made format 1 and its recorded scenes
+        edited by ``edit``."""
         out = shared_tmp / name
         signal_after.calls, signal_after.stop = 0, half
         stopped, _ = simulate(scene, out)
@@ -580,30 +592,42 @@ def test_a_checkpoint_from_before_a_key_existed_resumes(shared_tmp, signal_after
         signal_after.stop = None
         if MPI.COMM_WORLD.rank == 0:
             with h5py.File(out / "checkpoint.h5", "r+") as f:
+                assert f.attrs["run_format"] == RUN_FORMAT
                 text = edit(f.attrs["scene"])
                 f.attrs["scene"], f.attrs["scene_sha256"] = text, scene_digest(text)
+                del f.attrs["run_format"]
+            (out / "scene.toml").write_text(text)
+            summary = json.loads((out / "run.json").read_text())
+            assert summary.pop("format") == RUN_FORMAT
+            (out / "run.json").write_text(json.dumps(summary))
         MPI.COMM_WORLD.barrier()
         return out
 
     def without_key(text):
-        lines = text.splitlines(keepends=True)
-        kept = [line for line in lines if not line.startswith("stiffening_limit")]
-        assert len(kept) == len(lines) - 1
-        return "".join(kept)
+        old = as_format_1(text, drop="stiffening_limit")
+        assert "[solver]" in old and "stiffening_limit" not in old
+        return old
 
     out = stopped_run("old", without_key)
+    mode = prepare_run_folder(out, overwrite=False, resume=True, scene=scene)
+    assert mode == "resume"
     resumed, _ = simulate(scene, out, resume=True)
     assert resumed.completed
     got = np.array([r.force[2] for r in resumed.records])
     want = np.array([r.force[2] for r in reference.records])
     assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+    resolved = (out / "scene.toml").read_text()
+    assert "[stepping]" in resolved and "[solver]" not in resolved
+    assert json.loads((out / "run.json").read_text())["format"] == RUN_FORMAT
 
-    out = stopped_run("other", lambda text: text.replace("poisson = 0.3", "poisson = 0.35"))
+    out = stopped_run(
+        "other", lambda text: as_format_1(text).replace("poisson = 0.3\n", "poisson = 0.35\n")
+    )
     with pytest.raises(CheckpointError, match="another scene"):
         simulate(scene, out, resume=True)
 
     default = coarse_uniaxial(0.04, 2)
-    assert default.solver.stiffening_limit == 1.25
+    assert default.stepping.stiffening_limit == 1.25
     out = stopped_run("old_default", without_key, default)
     with pytest.raises(CheckpointError, match="another scene"):
         simulate(default, out, resume=True)

@@ -2,16 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import subprocess
 import sys
+import tomllib
 
 import pytest
 from mpi4py import MPI
 
+from conftest import REPO
+from sphere_triax.run_folder import recorded_scene
 from sphere_triax.scene import (
+    MOVED_KEYS,
+    RUN_FORMAT,
+    SECTIONS,
     Scene,
     SceneError,
     load_scene,
+    renamed_key,
     scene_from_dict,
     scene_to_toml,
 )
@@ -62,7 +71,7 @@ def test_resolved_scene_round_trips(tmp_path):
         {
             "material": {"yield_stress": 100.0, "poisson": 0.4},
             "loading": {"rates": [0.0, 0.0, 2.0], "walls": ["z"], "output_strains": [0.1, 0.2]},
-            "solver": {"petsc_options": {"mat_mumps_icntl_14": 80, "ksp_view": True}},
+            "newton": {"petsc_options": {"mat_mumps_icntl_14": 80, "ksp_view": True}},
         }
     )
     path = tmp_path / "resolved.toml"
@@ -91,30 +100,45 @@ BAD_SCENES = [
     ("[loading]\npath = [0.1, 0.1]", "loading.path", "differ"),
     ("[mesh]\nsize = 0.0", "mesh.size", "(0, particle.radius)"),
     ('[material]\nyield_measure = "true"', "material.yield_measure", "'cauchy'"),
-    ("[solver]\nconstitutive_substeps = 0", "solver.constitutive_substeps", "[1, 6]"),
-    ("[solver]\nconstitutive_substeps = 8", "solver.constitutive_substeps", "[1, 6]"),
-    ('[solver]\nrichardson = "yes"', "solver.richardson", "true or false"),
-    ("[solver]\nforce_rtol = -1e-4", "solver.force_rtol", "[0, 0.01)"),
-    ("[solver]\nforce_rtol = 0.5", "solver.force_rtol", "[0, 0.01)"),
-    ('[solver]\ntangent = "lu"', "solver.tangent", "'exact' or 'symmetric'"),
-    ('[solver]\nreturn_map = "euler"', "solver.return_map", "'radial' or 'midpoint'"),
+    ('[stepping]\nrichardson = "yes"', "stepping.richardson", "true or false"),
+    ("[newton]\nforce_rtol = -1e-4", "newton.force_rtol", "[0, 0.01)"),
+    ("[newton]\nforce_rtol = 0.5", "newton.force_rtol", "[0, 0.01)"),
+    ('[newton]\ntangent = "lu"', "newton.tangent", "'exact' or 'symmetric'"),
+    ('[constitutive]\nreturn_map = "euler"', "constitutive.return_map", "'radial' or 'midpoint'"),
+    ("[newton]\nmax_iterations = 0", "newton.max_iterations", ">= 1"),
+    ("[newton]\nmax_newton_iterations = 5", "newton.max_newton_iterations", "unknown key"),
+    ("[stepping]\nmax_strain_increment = 0", "stepping.max_strain_increment", "(0, 1]"),
+    # old names: the value is checked in the new place, which the message names
+    ('[solver]\nreturn_map = "backward"', "constitutive.return_map", "'radial' or 'midpoint'"),
+    ("[solver]\nmax_newton_iterations = -1", "newton.max_iterations", ">= 1"),
+    ("[solver]\nmax_iterations = 5", "solver.max_iterations", "[solver] was split"),
+    ("[solver]\nrtol = 1e-8\n[newton]\nrtol = 1e-9", "newton.rtol", "given twice"),
     (
-        '[solver]\nreturn_map = "midpoint"\nconstitutive_substeps = 2',
-        "solver.return_map",
-        "constitutive_substeps = 1",
+        "[solver.petsc_options]\nsnes_max_it = 3\n[newton.petsc_options]\nksp_view = 1",
+        "newton.petsc_options",
+        "given twice",
     ),
+    ("solver = 3", "solver", "must be a table"),
+    # removed keys: only the behaviour that remains loads
+    ("[solver]\nconstitutive_substeps = 4", "solver.constitutive_substeps = 4", "removed"),
+    ("[solver]\nconstitutive_substeps = true", "solver.constitutive_substeps = true", "removed"),
+    ("[contact]\naugmented_lagrangian = true", "contact.augmented_lagrangian = true", "removed"),
+    ('[contact]\naugmented_lagrangian = "no"', 'contact.augmented_lagrangian = "no"', "removed"),
     ("[mesh]\ndegree = 5", "mesh.degree", "1, 2 or 3"),
     ("[mesh]\npole_size = 0.1\nsize = 0.05", "mesh.pole_size", "mesh.size"),
     ("[mesh]\npatch_size = 0.1\nsize = 0.05", "mesh.patch_size", "mesh.size"),
     ("[mesh]\npatch_size = -0.01", "mesh.patch_size", "(0, mesh.size]"),
     ("[mesh]\npatch_refinement = 1", "mesh.patch_refinement", "true or false"),
-    ('[contact]\naugmented_lagrangian = "yes"', "contact.augmented_lagrangian", "true or false"),
-    ("[solver]\ncutback_factor = 1.0", "solver.cutback_factor", "[0.05, 0.9]"),
-    ("[solver]\ncutback_factor = 0", "solver.cutback_factor", "[0.05, 0.9]"),
-    ("[solver]\nstiffening_limit = 0.8", "solver.stiffening_limit", "0 (off) or > 1"),
-    ("[solver]\nstiffening_limit = -2", "solver.stiffening_limit", "0 (off) or > 1"),
-    ("[solver]\nstiffening_limit = 1.5\nrichardson = true", "solver.stiffening_limit", "nest"),
-    ("[solver]\nlinear_solver = 'cholesky'", "solver.linear_solver", "mumps"),
+    ("[stepping]\ncutback_factor = 1.0", "stepping.cutback_factor", "[0.05, 0.9]"),
+    ("[stepping]\ncutback_factor = 0", "stepping.cutback_factor", "[0.05, 0.9]"),
+    ("[stepping]\nstiffening_limit = 0.8", "stepping.stiffening_limit", "0 (off) or > 1"),
+    ("[stepping]\nstiffening_limit = -2", "stepping.stiffening_limit", "0 (off) or > 1"),
+    (
+        "[stepping]\nstiffening_limit = 1.5\nrichardson = true",
+        "stepping.stiffening_limit",
+        "nest",
+    ),
+    ("[newton]\nlinear_solver = 'cholesky'", "newton.linear_solver", "mumps"),
     ("[contact]\npenalty_factor = 0", "contact.penalty_factor", "> 0"),
     ("[material\nyoung = 1", "", "not valid TOML"),
 ]
@@ -124,8 +148,6 @@ def test_bad_scene_messages_are_distinct():
     messages = set()
     for text, _, _ in BAD_SCENES:
         try:
-            import tomllib
-
             scene_from_dict(tomllib.loads(text))
         except (SceneError, tomllib.TOMLDecodeError) as e:
             messages.add(str(e))
@@ -194,33 +216,175 @@ def test_contradictory_keys_are_rejected(loading, key):
 
 
 @pytest.mark.parametrize(
-    "solver,limit",
+    "stepping,limit",
     [
-        ({}, 1.25),  # on by default (since 2026-12-22)
+        ({}, 1.25),  # on by default
         ({"richardson": True}, 0.0),  # off for a Richardson pair, whose sub-steps nest
         ({"stiffening_limit": 0.0}, 0.0),
         ({"stiffening_limit": 2.0, "richardson": False}, 2.0),
     ],
 )
-def test_the_stiffening_control_is_on_unless_richardson(tmp_path, solver, limit):
+def test_the_stiffening_control_is_on_unless_richardson(tmp_path, stepping, limit):
     """The key left out takes 1.25, or 0 with richardson = true; the resolved scene.toml
     reloads to the same value (with richardson it names 0, which is allowed)."""
-    scene = scene_from_dict({"solver": solver} if solver else {})
-    assert scene.solver.stiffening_limit == limit
+    scene = scene_from_dict({"stepping": stepping} if stepping else {})
+    assert scene.stepping.stiffening_limit == limit
     path = tmp_path / "resolved.toml"
     path.write_text(scene_to_toml(scene))
     assert load_scene(path) == scene
 
 
-def test_a_recorded_scene_without_the_stiffening_key_ran_without_it(tmp_path):
-    """A run recorded before 2026-12-19 (its resolved scene.toml has no stiffening_limit)
-    ran without the control: what a resume compares against is 0, not today's default."""
-    from sphere_triax.scene import load_recorded_scene  # noqa: PLC0415
+def test_every_field_has_a_one_line_doc():
+    """The key reference is generated from the fields' metadata: each has a one-line doc,
+    and a unit only where it has one (a string)."""
+    assert list(SECTIONS) == [f.name for f in dataclasses.fields(Scene)]
+    for name, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            doc = f.metadata.get("doc")
+            assert isinstance(doc, str) and doc and "\n" not in doc, f"{name}.{f.name}"
+            assert len(doc) <= 90, f"{name}.{f.name}: {len(doc)} characters"
+            assert set(f.metadata) <= {"doc", "unit"}, f"{name}.{f.name}"
 
-    text = scene_to_toml(scene_from_dict({}))
-    lines = [line for line in text.splitlines() if not line.startswith("stiffening_limit")]
-    assert len(lines) == len(text.splitlines()) - 1
-    path = tmp_path / "old.toml"
-    path.write_text("\n".join(lines) + "\n")
-    assert load_recorded_scene(path).solver.stiffening_limit == 0.0
-    assert load_scene(path).solver.stiffening_limit == 1.25
+
+#: A scene of the former [solver] section, every moved key given (not the defaults), and
+#: the removed keys with the behaviour that remains.
+OLD_SOLVER = """
+[contact]
+augmented_lagrangian = false
+[solver]
+linear_solver = "mumps"
+max_newton_iterations = 30
+rtol = 1e-9
+atol = 1e-7
+force_rtol = 1e-4
+line_search = "bt"
+tangent = "symmetric"
+max_strain_increment = 0.005
+max_cutbacks = 6
+cutback_factor = 0.5
+stiffening_limit = 0.0
+richardson = true
+constitutive_substeps = 1
+return_map = "midpoint"
+[solver.petsc_options]
+snes_monitor = ""
+"""
+
+NEW_SECTIONS = """
+[newton]
+linear_solver = "mumps"
+max_iterations = 30
+rtol = 1e-9
+atol = 1e-7
+force_rtol = 1e-4
+line_search = "bt"
+tangent = "symmetric"
+[newton.petsc_options]
+snes_monitor = ""
+[stepping]
+max_strain_increment = 0.005
+max_cutbacks = 6
+cutback_factor = 0.5
+stiffening_limit = 0.0
+richardson = true
+[constitutive]
+return_map = "midpoint"
+"""
+
+
+def test_old_names_give_the_scene_of_the_new_ones_with_a_note_per_key():
+    notes: list[str] = []
+    old = scene_from_dict(tomllib.loads(OLD_SOLVER), notes)
+    assert old == scene_from_dict(tomllib.loads(NEW_SECTIONS))
+    assert old.newton.max_iterations == 30 and old.constitutive.return_map == "midpoint"
+    assert len(notes) == len(MOVED_KEYS) + 2  # and the two removed keys
+    assert "solver.max_strain_increment is now stepping.max_strain_increment" in notes
+    assert "solver.max_newton_iterations is now newton.max_iterations" in notes
+    assert "solver.petsc_options is now newton.petsc_options" in notes
+    assert "contact.augmented_lagrangian was removed (false is the only behaviour)" in notes
+    assert "solver.constitutive_substeps was removed (1 is the only behaviour)" in notes
+    new_notes: list[str] = []
+    scene_from_dict(tomllib.loads(NEW_SECTIONS), new_notes)
+    assert new_notes == []
+
+
+def test_a_removed_key_is_refused_in_one_line_that_says_what_to_write():
+    with pytest.raises(SceneError) as e:
+        scene_from_dict({"contact": {"augmented_lagrangian": True}})
+    assert str(e.value) == (
+        "contact.augmented_lagrangian = true: removed (measured, not adopted: "
+        "docs/decisions/removed-augmented-lagrangian.md); delete the key"
+    )
+    with pytest.raises(SceneError) as e:
+        scene_from_dict({"solver": {"constitutive_substeps": 4}})
+    assert str(e.value) == (
+        "solver.constitutive_substeps = 4: removed (measured, not adopted: "
+        "docs/decisions/removed-constitutive-substeps.md); delete the key"
+    )
+    for page in ("removed-augmented-lagrangian.md", "removed-constitutive-substeps.md"):
+        assert (REPO / "docs" / "decisions" / page).is_file()
+
+
+@pytest.mark.parametrize(
+    "key,new",
+    [
+        ("solver.max_strain_increment", "stepping.max_strain_increment"),
+        ("solver.petsc_options.snes_max_it", "newton.petsc_options.snes_max_it"),
+        ("stepping.richardson", "stepping.richardson"),
+        ("mesh.size", "mesh.size"),
+    ],
+)
+def test_renamed_key_of_a_dotted_override(key, new):
+    assert renamed_key(key, 1)[0] == new
+    assert (renamed_key(key, 1)[1] is None) == (key == new)
+
+
+def _recorded(tmp_path, text: str, run_json: dict | None):
+    folder = tmp_path / "run"
+    folder.mkdir(parents=True)
+    (folder / "scene.toml").write_text(text)
+    if run_json is not None:
+        (folder / "run.json").write_text(json.dumps(run_json))
+    return recorded_scene(folder)
+
+
+def test_a_format_1_recorded_scene_reads_as_its_run_made_it(tmp_path):
+    """A run.json without "format" is format 1: its scene.toml has the [solver] section, and
+    a key it lacks (written before the key existed) takes the value the run had then
+    (FORMAT_1_VALUES), not today's default. The same text under format 2 takes the
+    default; the tool's own format-2 record names every key."""
+    text = "[material]\nyield_stress = 100.0\n[solver]\nmax_strain_increment = 0.005\n"
+    old = _recorded(tmp_path / "a", text, {"status": "completed"})
+    assert old.stepping.max_strain_increment == 0.005
+    assert (old.stepping.cutback_factor, old.stepping.stiffening_limit) == (0.5, 0.0)
+    assert old.mesh.patch_refinement is False
+    assert _recorded(tmp_path / "b", text, None) == old  # no run.json: format 1 too
+    new = _recorded(tmp_path / "c", text, {"status": "completed", "format": RUN_FORMAT})
+    assert (new.stepping.cutback_factor, new.stepping.stiffening_limit) == (0.25, 1.25)
+    resolved = scene_to_toml(old)
+    assert "[solver]" not in resolved and "[stepping]" in resolved
+    again = _recorded(tmp_path / "d", resolved, {"status": "completed", "format": RUN_FORMAT})
+    assert again == old
+    with pytest.raises(SceneError, match="format 3"):
+        _recorded(tmp_path / "e", resolved, {"status": "completed", "format": 3})
+
+
+def test_a_recorded_scene_of_the_old_tool_equals_the_scene_of_the_new_names(tmp_path):
+    """A front run folder as the tool wrote it with the [solver] section (every key, the
+    removed ones with the behaviour that remains) is the scene that the new names give, so
+    a rerun counts it as done."""
+    folder = REPO / "benchmarks" / "results" / "front" / "runs" / "h0.08_pole0.02_de0.005"
+    recorded = recorded_scene(folder / "1-1-1")
+    assert "[solver]" in (folder / "1-1-1" / "scene.toml").read_text()
+    asked = scene_from_dict(
+        {
+            "material": {"young": 10000.0, "poisson": 0.3, "yield_stress": 100.0},
+            "loading": {"rates": [1.0, 1.0, 1.0], "output_strains": [0.05, 0.1, 0.15]},
+            "mesh": {"size": 0.08, "pole_size": 0.02, "patch_refinement": False},
+            "newton": {"linear_solver": "mumps"},
+            "stepping": {"max_strain_increment": 0.005, "cutback_factor": 0.5,
+                         "stiffening_limit": 0.0},
+            "output": {"field_interval": 0},
+        }
+    )  # fmt: skip
+    assert recorded == asked

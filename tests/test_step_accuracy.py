@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import NewtonFailsWhen, coarse_uniaxial
+from conftest import NewtonFailsWhen, coarse_uniaxial, numerics
 from sphere_triax.scene import load_scene, scene_from_dict
 from sphere_triax.simulation import simulate
 from sphere_triax.stepping import INTERVAL_RETRIES
@@ -21,14 +21,15 @@ from sphere_triax.stepping import INTERVAL_RETRIES
 STRAIN = 0.06  # uniaxial, one wall, well into the plastic stage (yield ~0.001)
 
 
-def uniaxial(steps: int, **solver):
+def uniaxial(steps: int, **keys):
+    """The uniaxial scene at ``steps`` sub-steps, with the conftest.numerics ``keys``."""
     return scene_from_dict(
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": STRAIN,
                         "steps": 3},
             "mesh": {"size": 0.15, "pole_size": 0.05},
-            "solver": {"max_strain_increment": STRAIN / steps, **solver},
+            **numerics(max_strain_increment=STRAIN / steps, **keys),
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
@@ -101,14 +102,14 @@ def test_richardson_run_says_where_its_estimates_end(shared_tmp, monkeypatch):
 
 def test_a_stopped_companion_s_failed_work_is_counted(monkeypatch):
     """The sweep's cost of that pair (sweep.run_cost) counts the coarse run's failed attempt
-    (one cut-back, max_newton_iterations, after its last record at strain 0), and its time:
+    (one cut-back, newton.max_iterations, after its last record at strain 0), and its time:
     the front would show the pair cheaper than it was."""
     from sphere_triax.sweep import run_cost  # noqa: PLC0415
 
     coarse_half_fails(monkeypatch)
     scene = uniaxial(3, richardson=True, max_cutbacks=0)
     outcome, problem = simulate(scene)
-    coarse, n = outcome.companion, scene.solver.max_newton_iterations
+    coarse, n = outcome.companion, scene.newton.max_iterations
     assert len(coarse.records) == 1 and coarse.state.failed_iterations == n
     cost = run_cost(scene, outcome, problem, 1e3, MPI.COMM_WORLD)
     fine_failed = sum(r.failed_iterations for r in outcome.records)
@@ -117,16 +118,8 @@ def test_a_stopped_companion_s_failed_work_is_counted(monkeypatch):
     assert cost["stepping_s"] >= outcome.records[-1].wall_time + coarse.state.wall_time
 
 
-def test_substeps_reduce_the_step_error(plain):
-    """Four trial-and-return sub-increments at 3 steps land nearer the converged force than
-    the plain 3-step run (they divide the first-order constant, they do not remove it)."""
-    reference = 2 * plain[24] - plain[12]
-    sub4 = force(uniaxial(3, constitutive_substeps=4))[0]
-    assert abs(sub4 - reference) < abs(plain[3] - reference)
-
-
 def test_midpoint_return_is_of_higher_order(plain):
-    """solver.return_map = "midpoint" at 6, 12 and 24 steps: the forces rise as the step
+    """constitutive.return_map = "midpoint" at 6, 12 and 24 steps: the forces rise as the step
     halves, the observed order of successive differences is at least 1.5 (radial return's
     is at most 1.5, first test; measured 3.0 here), and at 12 steps the force is at least 3
     times nearer the radial runs' own extrapolated force than radial return at 24 steps
@@ -150,8 +143,8 @@ def test_elastic_scene_has_no_load_step_error(shared_tmp):
                         "steps": 2},
             "mesh": {"size": 0.15, "pole_size": 0.05},
             # tight Newton tolerances: the claim is about the load path, not Newton
-            "solver": {"max_strain_increment": 0.002, "richardson": True, "rtol": 1e-12,
-                       "atol": 1e-11},
+            "stepping": {"max_strain_increment": 0.002, "richardson": True},
+            "newton": {"rtol": 1e-12, "atol": 1e-11},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
@@ -169,7 +162,7 @@ def test_elastic_scene_has_no_load_step_error(shared_tmp):
 def test_step_floor_stops_a_crawl():
     """With Newton unable to converge (one iteration), the step is halved max_cutbacks times
     and the run stops at the floor with its reason, instead of crawling on."""
-    scene = coarse_uniaxial(0.02, 2, max_newton_iterations=1, max_cutbacks=3)
+    scene = coarse_uniaxial(0.02, 2, max_iterations=1, max_cutbacks=3)
     outcome, problem = simulate(scene)
     assert not outcome.completed
     assert "floor of 3 halvings" in outcome.message
@@ -194,8 +187,9 @@ def test_cutback_tries_the_factor_then_the_floor(caplog, factor):
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": 0.04,
                         "steps": 1},
             "mesh": {"size": 0.15, "pole_size": 0.15},
-            "solver": {"max_newton_iterations": 1, "max_cutbacks": 3,
-                       "cutback_factor": factor, "max_strain_increment": 0.04},
+            "newton": {"max_iterations": 1},
+            "stepping": {"max_cutbacks": 3, "cutback_factor": factor,
+                         "max_strain_increment": 0.04},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip

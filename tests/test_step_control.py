@@ -119,8 +119,8 @@ def scene(final=0.1, steps=1, increment=0.1, max_cutbacks=3, factor=0.25, stiffe
             "material": {"yield_stress": 100.0},
             "loading": {"rates": [0, 0, 1.0], "walls": ["z"], "final_strain": final,
                         "steps": steps},
-            "solver": {"max_strain_increment": increment, "max_cutbacks": max_cutbacks,
-                       "cutback_factor": factor, "stiffening_limit": stiffening},
+            "stepping": {"max_strain_increment": increment, "max_cutbacks": max_cutbacks,
+                         "cutback_factor": factor, "stiffening_limit": stiffening},
         }
     )  # fmt: skip
 

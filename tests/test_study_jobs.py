@@ -34,7 +34,7 @@ NAMES = ["sy100_nu0.3_1-1-1", "sy200_nu0.3_1-1-1"]
 TINY = dict(mesh_size=0.2, strain_step=0.02, force_rtol=1e-4)
 FINAL_STRAIN = 0.04
 
-# The same test-only preset for a subprocess (TINY_RICHARDSON=1: with solver.richardson).
+# The same test-only preset for a subprocess (TINY_RICHARDSON=1: with stepping.richardson).
 WRAPPER = f"""
 import os, sys
 import sphere_triax.study as study
@@ -84,7 +84,7 @@ def test_the_tiny_matrix_is_the_study_matrix_cut_short(tiny):
     assert list(scenes) == NAMES
     for scene in scenes.values():
         assert scene.loading.final_strain == FINAL_STRAIN and scene.loading.steps == 2
-        assert scene.mesh.size == 0.2 and not scene.solver.richardson
+        assert scene.mesh.size == 0.2 and not scene.stepping.richardson
 
 
 def test_a_tiny_study_runs_through_the_manifest_and_a_rerun_skips_it(tiny, capsys):
@@ -266,7 +266,7 @@ def test_two_ranks_run_two_study_jobs_at_once(tmp_path):
 @pytest.mark.mpi
 @subprocess_only
 def test_two_rank_study_jobs_split_again_for_richardson(tmp_path):
-    """--ranks-per-job 2 with solver.richardson: each job's two processes split again into
+    """--ranks-per-job 2 with stepping.richardson: each job's two processes split again into
     the coarse and the fine run (simulation.simulate); the extrapolated forces are those
     of the same pair run here on one process, one run after the other."""
     out = tmp_path / "r"
@@ -276,7 +276,7 @@ def test_two_rank_study_jobs_split_again_for_richardson(tmp_path):
     assert all(e["world_ranks"] == [0, 1] and e["ranks"] == 2 for e in entries.values())
     assert all(e["status"] == "done" for e in entries.values())
     scene = load_scene(out / NAMES[1] / "scene.toml")
-    assert scene.solver.richardson
+    assert scene.stepping.richardson
     serial, _ = simulation.simulate(scene)
     curves = _curves(out / NAMES[1])
     expected = np.array([r.force_estimate for r in serial.records])

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import re
 import subprocess
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from conftest import VENV_BIN, mpirun, ours
 from sphere_triax import cli
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.front import RunResult, build_front, pareto_mask, plot_front, reference_for
-from sphere_triax.sweep import KEPT, load_sweep, point_name, select
+from sphere_triax.sweep import KEPT, SweepError, load_sweep, point_name, select
 
 serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own processes")
 
@@ -41,11 +42,11 @@ uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}
 "1:1:1" = {rates = [1.0, 1.0, 1.0]}
 
 [[point]]
-"solver.max_strain_increment" = 0.01
+"stepping.max_strain_increment" = 0.01
 
 [[point]]
 name = "fine"
-solver = {max_strain_increment = 0.005}
+stepping = {max_strain_increment = 0.005}
 """
 POINTS = ("de0.01", "fine")
 LOADINGS = {"uniaxial": "uniaxial", "1:1:1": "1-1-1"}
@@ -332,7 +333,7 @@ def test_richardson_point_counts_both_runs(sweep_dir, tmp_path, capsys):
     alone in its sweep it is its own reference (error 0 up to round-off)."""
     text = (
         TINY.split("[[point]]")[0].replace('"1:1:1" = {rates = [1.0, 1.0, 1.0]}\n', "")
-        + '[[point]]\n"solver.max_strain_increment" = 0.005\n"solver.richardson" = true\n'
+        + '[[point]]\n"stepping.max_strain_increment" = 0.005\n"stepping.richardson" = true\n'
     )
     (tmp_path / "rich.toml").write_text(text)
     code, _, err = _main(capsys, tmp_path / "rich.toml", "--out", tmp_path / "out", "-q")
@@ -387,16 +388,16 @@ material = {yield_stress = 100.0, poisson = 0.3}
 uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}
 [grid]
 "mesh.size" = [0.1, 0.05]
-"solver.max_strain_increment" = [0.01, 0.005, 0.0025]
+"stepping.max_strain_increment" = [0.01, 0.005, 0.0025]
 [[point]]
 name = "rich"
 "mesh.size" = 0.05
-"solver.max_strain_increment" = 0.0025
-"solver.richardson" = true
+"stepping.max_strain_increment" = 0.0025
+"stepping.richardson" = true
 [[point]]
 name = "coarse-tiny-step"
 "mesh.size" = 0.1
-"solver.max_strain_increment" = 0.001
+"stepping.max_strain_increment" = 0.001
 """
 F_LIMIT = np.array([[0.0, 0.0, 10.0], [0.0, 0.0, 25.0]])
 
@@ -405,9 +406,9 @@ def _synthetic(sweep, missing=()):
     """Forces exactly first order in the sub-step: F(h) = F* (1 - 2 h)."""
     results = {}
     for run in sweep.runs:
-        h = run.scene.solver.max_strain_increment
+        h = run.scene.stepping.max_strain_increment
         cost = {"status": "completed", "cutbacks": 0}
-        est = F_LIMIT.copy() if run.scene.solver.richardson else None
+        est = F_LIMIT.copy() if run.scene.stepping.richardson else None
         res = RunResult(run, None if run.point in missing else cost, F_LIMIT * (1 - 2 * h), est)
         results[run.name] = res
     return results
@@ -428,8 +429,8 @@ def test_reference_averages_walls_of_equal_rate(tmp_path):
     results = {}
     for run in sweep.runs:
         cost = {"status": "completed", "wall_s": 1.0, "cutbacks": 0, "newton_iterations": 1}
-        h = run.scene.solver.max_strain_increment
-        est = skew.copy() if run.scene.solver.richardson else None
+        h = run.scene.stepping.max_strain_increment
+        est = skew.copy() if run.scene.stepping.richardson else None
         results[run.name] = RunResult(run, cost, skew * (1 - 2 * h), est)
     ref = reference_for(sweep, "1:1:1", results)
     np.testing.assert_allclose(ref.forces, [[10.0] * 3, [25.0] * 3], rtol=1e-13)
@@ -476,13 +477,13 @@ def test_step_series_observed_order(tmp_path):
     from sphere_triax.front import series_markdown, step_series
 
     # a coarsest step that nests with nothing (0.02: 2 sub-steps per interval, 0.01: 3)
-    extra = '[[point]]\n"mesh.size" = 0.05\n"solver.max_strain_increment" = 0.02\n'
+    extra = '[[point]]\n"mesh.size" = 0.05\n"stepping.max_strain_increment" = 0.02\n'
     (tmp_path / "s.toml").write_text(SYNTH + extra)
     sweep = load_sweep(tmp_path / "s.toml")
     order = {0.05: 1.0, 0.1: 0.5}
     results = _synthetic(sweep)
     for res in results.values():
-        h, size = res.run.scene.solver.max_strain_increment, res.run.scene.mesh.size
+        h, size = res.run.scene.stepping.max_strain_increment, res.run.scene.mesh.size
         res.forces = F_LIMIT * (1 - 3.0 * h ** order[size])
     ref = reference_for(sweep, "uniaxial", results)
     series = step_series(sweep, "uniaxial", results, ref)
@@ -531,7 +532,7 @@ def test_reference_pending_single_and_unnested(tmp_path):
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
     np.testing.assert_allclose(ref.forces, F_LIMIT * (1 - 2 * 0.01))  # the default step
     unnested = single.replace("[0.03, 0.06]", "[0.03, 0.05]") + (
-        '[[point]]\n"mesh.size" = 0.05\n"solver.max_strain_increment" = 0.007\n'
+        '[[point]]\n"mesh.size" = 0.05\n"stepping.max_strain_increment" = 0.007\n'
     )  # 3 + 2 and 5 + 3 sub-steps: ratios 5/3 and 3/2
     (tmp_path / "un.toml").write_text(unnested)
     sweep = load_sweep(tmp_path / "un.toml")
@@ -547,6 +548,66 @@ def test_pareto_mask_by_hand():
     assert mask.tolist() == [True, True, False, True, True, True]
 
 
+#: TINY in the old key names: a [solver] table in the base, dotted and nested keys of it in
+#: the points, the removed keys with the behaviour that remains.
+OLD_TINY = (
+    TINY.replace("mesh = {size = 0.15", 'solver = {linear_solver = "mumps"}\n'
+                 "contact = {augmented_lagrangian = false}\nmesh = {size = 0.15")
+    .replace('"stepping.max_strain_increment"', '"solver.max_strain_increment"')
+    .replace("stepping = {max_strain_increment", "solver = {constitutive_substeps = 1, "
+             "max_strain_increment")
+)  # fmt: skip
+
+
+@serial_only
+def test_old_key_names_in_a_sweep_give_its_points_and_a_note_each(tmp_path, capsys):
+    """A sweep file of the old key names gives the points, names and scenes of today's
+    names, and `study --dry-run` prints one note per key on stderr, once each."""
+    (tmp_path / "old.toml").write_text(OLD_TINY)
+    (tmp_path / "new.toml").write_text(
+        TINY.replace(
+            "mesh = {size = 0.15", 'newton = {linear_solver = "mumps"}\nmesh = {size = 0.15'
+        )
+    )
+    old, new = load_sweep(tmp_path / "old.toml"), load_sweep(tmp_path / "new.toml")
+    assert list(old.points) == list(new.points) == list(POINTS)
+    assert [r.scene for r in old.runs] == [r.scene for r in new.runs]
+    assert old.points["fine"] == {"stepping.max_strain_increment": 0.005}
+    notes = (
+        "contact.augmented_lagrangian was removed (false is the only behaviour)",
+        "solver.linear_solver is now newton.linear_solver",
+        "solver.max_strain_increment is now stepping.max_strain_increment",
+        "solver.constitutive_substeps was removed (1 is the only behaviour)",
+    )
+    assert old.notes == notes and new.notes == ()
+    # a derived name is made of the keys as given: an old name has its new name's short one
+    assert point_name({"solver.richardson": True, "solver.return_map": "midpoint"}) == (
+        point_name({"stepping.richardson": True, "constitutive.return_map": "midpoint"})
+    )
+    assert point_name({"contact.augmented_lagrangian": False}) == "noal"
+    code, out, err = _main(capsys, tmp_path / "old.toml", "--out", tmp_path / "o", "--dry-run")
+    assert code == 0, err
+    assert err.splitlines() == [f"sphere-triax: note: {n}" for n in notes]
+
+
+@pytest.mark.parametrize(
+    "point,words",
+    [
+        ('"solver.constitutive_substeps" = 4', "solver.constitutive_substeps = 4: removed"),
+        ("contact = {augmented_lagrangian = true}", "contact.augmented_lagrangian = true: removed"),
+        (
+            '"solver.richardson" = true\n"stepping.richardson" = false',
+            "stepping.richardson: the same scene key as solver.richardson",
+        ),
+        ('"solver.max_iterations" = 3', "solver.max_iterations: unknown key ([solver] was split"),
+    ],
+)
+def test_a_removed_or_doubled_key_in_a_sweep_is_refused(tmp_path, point, words):
+    (tmp_path / "s.toml").write_text(TINY + f"[[point]]\nname = 'x'\n{point}\n")
+    with pytest.raises(SweepError, match=re.escape(words)):
+        load_sweep(tmp_path / "s.toml")
+
+
 def test_sweep_file_forms(tmp_path):
     """Points from [[point]] (flat or nested keys) and [[grid]] axes, zipped keys included,
     in the file's order; names derived from the overrides; --part and --only select."""
@@ -556,8 +617,8 @@ def test_sweep_file_forms(tmp_path):
         '"1:1:1" = {rates = [1.0, 1, 1]}\n'
         "[[point]]\nmesh = {degree = 1}\n"
         '[[grid]]\n"mesh.size,mesh.pole_size" = [[0.1, 0.025], [0.08, 0.02]]\n'
-        '"solver.linear_solver" = ["mumps", "gamg"]\n'
-        '[[grid]]\n"solver.richardson" = [true]\n'
+        '"newton.linear_solver" = ["mumps", "gamg"]\n'
+        '[[grid]]\n"stepping.richardson" = [true]\n'
     )
     sweep = load_sweep(tmp_path / "s.toml")
     assert list(sweep.points) == [
@@ -566,7 +627,7 @@ def test_sweep_file_forms(tmp_path):
     ]  # fmt: skip
     assert len(sweep.runs) == 12
     run = next(r for r in sweep.runs if r.name == "h0.08_pole0.02_gamg/1:1:1")
-    assert run.scene.mesh.pole_size == 0.02 and run.scene.solver.linear_solver == "gamg"
+    assert run.scene.mesh.pole_size == 0.02 and run.scene.newton.linear_solver == "gamg"
     assert run.scene.loading.output_strains == (0.05, 0.1, 0.15)
     assert run.scene.material.yield_stress == 100.0 and run.scene.output.field_interval == 0
     assert str(run.folder) == "runs/h0.08_pole0.02_gamg/1-1-1"
@@ -689,13 +750,15 @@ def test_a_finished_run_survives_a_new_defaulted_key(tmp_path):
     [("cutback_factor", "0.5", "0.25"), ("patch_refinement", "false", "true")],
 )
 def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, recorded, asked):
-    """A key whose default changed what a run does (scene.RECORDED_BEFORE): a recorded scene
-    without it was run with the old rule, so it is a finished run of a scene naming the old
-    value and not of one asking for the new default (which a plain parse would say)."""
-    from sphere_triax.scene import scene_to_toml
+    """A key whose default changed what a run does (scene.FORMAT_1_VALUES): a recorded scene
+    of run-folder format 1 (run.json without "format") without it was run with the value
+    then, so it is a finished run of a scene naming that value and not of one asking for
+    today's default (which a plain parse would say). In a folder of format 2 the same text
+    reads with today's default."""
+    from sphere_triax.scene import RUN_FORMAT, scene_to_toml
     from sphere_triax.sweep import is_done
 
-    section = "solver" if key == "cutback_factor" else "mesh"
+    section = "stepping" if key == "cutback_factor" else "mesh"
     for value, done in ((recorded, True), (asked, False)):
         (tmp_path / "s.toml").write_text(
             GOOD.replace('"mesh.size" = 0.1', f'"mesh.size" = 0.1\n"{section}.{key}" = {value}')
@@ -710,6 +773,8 @@ def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, 
         (folder / "run.json").write_text('{"status": "completed"}')
         (folder / "sweep.json").write_text(json.dumps({"scene": text, "status": "completed"}))
         assert is_done(tmp_path / value, run) is done, (key, value)
+        (folder / "run.json").write_text(json.dumps({"status": "completed", "format": RUN_FORMAT}))
+        assert is_done(tmp_path / value, run) is not done, (key, value, RUN_FORMAT)
 
 
 def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
@@ -747,21 +812,23 @@ def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
 
 
 def test_the_real_front_file_loads():
-    """benchmarks/front.toml: both loadings to 0.15, at least four mesh levels, the axes of
-    issue 8, and a reference pair whose sub-steps nest exactly (ratio 2 in each interval)."""
+    """benchmarks/front.toml: both loadings to 0.15, at least four mesh levels, the axes it
+    measures, no note on an old key name, and a reference pair whose sub-steps nest exactly
+    (ratio 2 in each interval)."""
     from conftest import REPO
     from sphere_triax.front import substep_counts
 
     sweep = load_sweep(REPO / "benchmarks" / "front.toml")
+    assert sweep.notes == ()
     assert sweep.strains == (0.05, 0.10, 0.15) and set(sweep.loadings) == {"uniaxial", "1:1:1"}
     scenes = [r.scene for r in sweep.runs]
     assert len({s.mesh.size for s in scenes if s.mesh.degree == 2}) >= 4
     assert {s.mesh.degree for s in scenes} == {1, 2, 3}
     assert len({s.mesh.resolved_pole_size() for s in scenes if s.mesh.size == 0.08}) >= 3
     assert len({s.mesh.resolved_quadrature_degree() for s in scenes if s.mesh.degree == 2}) == 3
-    assert {s.solver.linear_solver for s in scenes} == {"mumps", "gamg"}
-    assert any(s.solver.richardson for s in scenes)
-    assert any(s.solver.constitutive_substeps > 1 for s in scenes)
+    assert {s.newton.linear_solver for s in scenes} == {"mumps", "gamg"}
+    assert any(s.stepping.richardson for s in scenes)
+    assert any(s.constitutive.return_map == "midpoint" for s in scenes)
     assert len({s.contact.penalty_factor for s in scenes}) >= 3
     assert all(s.material.yield_stress == 100.0 and s.material.poisson == 0.3 for s in scenes)
     ref = next(r.scene for r in sweep.runs if r.point == sweep.reference)
@@ -771,7 +838,7 @@ def test_the_real_front_file_loads():
         for r in sweep.runs
         if r.point != sweep.reference
         and r.scene.mesh == ref.mesh
-        and r.scene.solver.max_strain_increment == 2 * ref.solver.max_strain_increment
+        and r.scene.stepping.max_strain_increment == 2 * ref.stepping.max_strain_increment
     )
     ((coarse, _),) = substep_counts(partner, sweep.strains)
     assert fine == tuple(2 * c for c in coarse)

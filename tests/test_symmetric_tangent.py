@@ -1,4 +1,4 @@
-"""Newton on the symmetric part of the tangent (solver.tangent = "symmetric", issue 8).
+"""Newton on the symmetric part of the tangent (newton.tangent = "symmetric").
 
 The finite-strain return map's consistent tangent is not symmetric where the material
 flows; its symmetric part (J + J^T) / 2 is, and MUMPS factorises it as LDL^T. The residual

@@ -54,13 +54,16 @@ from sphere_triax.run_folder import (
     can_resume,
     check_writable,
     existing_results,
+    recorded_scene,
 )
 from sphere_triax.scene import (
+    SECTIONS,
     Scene,
     SceneError,
     check_petsc_option_name,
-    load_recorded_scene,
     load_scene,
+    migrate,
+    renamed_key,
     scene_from_dict,
 )
 
@@ -80,8 +83,6 @@ AGREE_TIMEOUT_S = 30.0
 #: groups starting the same scene compile the same forms at the same time).
 JIT_WAIT_S = 600
 TAG_REQUEST, TAG_REPLY = 71, 72
-#: The scene's sections and their dataclasses (what a dotted matrix key may name).
-SECTIONS = {f.name: type(getattr(Scene(), f.name)) for f in dataclasses.fields(Scene)}
 
 
 class BatchError(ValueError):
@@ -94,7 +95,9 @@ class Job:
     index: int
     name: str  # also its folder under --out
     scene_file: Path | None  # absolute; None for a scene made in Python (study)
-    overrides: dict[str, Any]  # dotted scene key -> value, as given in the matrix
+    # dotted scene key -> value, as given in the matrix (an old key name too: the job's
+    # name, and so its folder, is made of these)
+    overrides: dict[str, Any]
     scene: Scene
 
 
@@ -103,6 +106,8 @@ class Batch:
     path: Path | None  # the batch file, absolute; None for jobs made in Python (study)
     ranks_per_job: int
     jobs: tuple[Job, ...]
+    #: one line per scene key given under an old name or removed (scene.migrate), once each
+    notes: tuple[str, ...] = ()
 
 
 def _read_toml(path: Path, what: str) -> dict:
@@ -119,7 +124,7 @@ def _flatten(table: dict, prefix: str = ""):
 
 
 def _field_type(where: str, key: str) -> str:
-    """The declared type of the scene key ``key`` (``solver.petsc_options.NAME`` too)."""
+    """The declared type of the scene key ``key`` (``newton.petsc_options.NAME`` too)."""
     parts = key.split(".")
     if parts[0] not in SECTIONS:
         raise BatchError(
@@ -190,21 +195,44 @@ def _scene_files(path: Path, data: dict) -> list[tuple[Path, str | None]]:
     return [(path.parent / s, Path(s).stem) for s in scenes]
 
 
-def _matrix(path: Path, data: dict) -> dict[str, list]:
+def _renamed(where: str, key: str, values: list) -> tuple[str | None, str | None]:
+    """scene.renamed_key of a matrix key, checked with each of its values: the key to set
+    (None: a removed key, left out) and the note, if any."""
+    try:
+        found = [renamed_key(key, v) for v in values]
+    except SceneError as e:
+        raise BatchError(f"{where}: {e}") from None
+    return found[0]
+
+
+def _matrix(path: Path, data: dict) -> tuple[dict[str, list], dict[str, str | None], list[str]]:
+    """The matrix as given, the scene key each of its keys sets (None: a removed key, set
+    nowhere) and the notes on keys given under an old name or removed."""
     if "matrix" not in data:
         if "base" in data:
             raise BatchError(f"{path}: base needs a [matrix] of scene keys to vary")
-        return {}
+        return {}, {}, []
     if not isinstance(data["matrix"], dict):
         raise BatchError(f"{path}: matrix: must be a table of scene keys to lists of values")
     matrix = dict(_flatten(data["matrix"]))
     if not matrix:
         raise BatchError(f"{path}: [matrix] is empty: give scene keys to vary")
+    applied: dict[str, str | None] = {}
+    notes = []
     for key, values in matrix.items():
         where = f'{path}: matrix "{key}"'
-        annotation = _field_type(where, key)
         if not isinstance(values, list) or not values:
             raise BatchError(f"{where}: must be a non-empty list of values (one job each)")
+        new_key, note = _renamed(where, key, values)
+        if note:
+            notes.append(note)
+        twice = [k for k, v in applied.items() if new_key is not None and v == new_key]
+        if twice:
+            raise BatchError(f'{where}: the same scene key as matrix "{twice[0]}": give it once')
+        applied[key] = new_key
+        if new_key is None:
+            continue
+        annotation = _field_type(where, new_key)
         if annotation.startswith("tuple") and not all(isinstance(v, list) for v in values):
             raise BatchError(
                 f"{where}: each value is one job's {key}, a list itself: write a list of "
@@ -219,7 +247,7 @@ def _matrix(path: Path, data: dict) -> dict[str, list]:
         count *= len(values)
     if count > MAX_JOBS:
         raise BatchError(f"{path}: the matrix makes {count} jobs, at most {MAX_JOBS}")
-    return matrix
+    return matrix, applied, notes
 
 
 def _set(data: dict, key: str, value: Any) -> None:
@@ -241,16 +269,17 @@ def load_batch(path: str | Path) -> Batch:
     if isinstance(ranks, bool) or not isinstance(ranks, int) or not 1 <= ranks <= 100_000:
         raise BatchError(f"{path}: ranks_per_job: must be an integer >= 1, got {ranks!r}")
     files = _scene_files(path, data)
-    matrix = _matrix(path, data)
+    matrix, applied, notes = _matrix(path, data)
     jobs: list[Job] = []
     seen: dict[str, str] = {}
     for scene_file, stem in files:
         try:
-            load_scene(scene_file)  # its own one-line errors (missing, binary, bad key ...)
+            load_scene(scene_file, notes)  # its own one-line errors (missing, bad key ...)
         except SceneError as e:
             text = str(e) if str(e).startswith(str(scene_file)) else f"{scene_file}: {e}"
             raise BatchError(f"{path}: {text}") from None
-        raw = read_toml(scene_file, "scene file", BatchError)  # valid: load_scene read it
+        # valid: load_scene read it; in today's sections, so that the matrix overrides it
+        raw = migrate(read_toml(scene_file, "scene file", BatchError))[0]
         for values in itertools.product(*matrix.values()):
             overrides = dict(zip(matrix, values, strict=True))
             name = job_name(stem, overrides)
@@ -264,13 +293,14 @@ def load_batch(path: str | Path) -> Batch:
             seen[name] = where
             data_job = copy.deepcopy(raw)
             for key, value in overrides.items():
-                _set(data_job, key, value)
+                if applied[key] is not None:
+                    _set(data_job, applied[key], value)
             try:
                 scene = scene_from_dict(data_job)
             except SceneError as e:
                 raise BatchError(f"{path}: job {name}: {e}") from None
             jobs.append(Job(len(jobs), name, scene_file.resolve(), overrides, scene))
-    return Batch(path.resolve(), ranks, tuple(jobs))
+    return Batch(path.resolve(), ranks, tuple(jobs), tuple(dict.fromkeys(notes)))
 
 
 # ---------------------------------------------------------------------- folders and locks
@@ -301,7 +331,7 @@ def folder_state(folder: Path, scene: Scene) -> str:
     if status != "completed":
         return "unfinished"
     try:
-        same = load_recorded_scene(folder / "scene.toml") == scene
+        same = recorded_scene(folder) == scene
     except SceneError:
         return "unfinished"
     return "done" if same else "other"

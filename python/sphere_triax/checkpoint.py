@@ -4,9 +4,8 @@ readable at any MPI process count.
 The fields are keyed by what does not depend on the partition: the mesh's input indices,
 the same at every process count because gmsh meshes the octant deterministically on rank 0.
 Lagrange values (the displacement, its value at the step start, the predictor's previous
-displacement, the contact multiplier of the augmented Lagrangian) are keyed by the input
-index of the geometry node they sit on (the displacement has the degree of the geometry, so
-cell-local dof j is cell-local node j);
+displacement) are keyed by the input index of the geometry node they sit on (the
+displacement has the degree of the geometry, so cell-local dof j is cell-local node j);
 quadrature-point history by (original cell index, point), since quadrature dofs belong to
 one cell. Each rank's owned values are gathered to rank 0, which writes the file serially
 with h5py: the wheel's h5py is built without MPI, and a checkpoint costs little next to a
@@ -16,7 +15,8 @@ The vertex coordinates of every cell are stored too, so a checkpoint of another 
 
 Besides the fields the file holds the stepping state (:class:`~sphere_triax.stepping.
 LoadingState`: time, next sub-step, counters, the predictor's previous time), the records
-so far, the resolved scene and its digest, and the list of earlier resumes. It is written
+so far, the resolved scene, its digest and its run-folder format (scene.RUN_FORMAT), and the
+list of earlier resumes. It is written
 to ``checkpoint.h5.tmp`` and renamed, so a kill leaves either the old file or the new one.
 """
 
@@ -39,7 +39,7 @@ from sphere_triax.run_folder import (
     RunFolderError,
     scene_digest,
 )
-from sphere_triax.scene import SceneError, recorded_scene_from_text
+from sphere_triax.scene import RUN_FORMAT, SceneError, recorded_scene_from_text
 from sphere_triax.solver import ParticleProblem, ProblemState
 from sphere_triax.stepping import LoadingState, StepRecord
 
@@ -154,8 +154,6 @@ def gather_state(
     nodes = {"displacement": problem.u.x.array}
     if problem.u_start is not None:
         nodes["displacement_at_step_start"] = problem.u_start.x.array
-    if problem.contact_multiplier is not None:
-        nodes["contact_multiplier"] = problem.contact_multiplier.x.array
     if loading.previous is not None:
         nodes["previous_displacement"] = loading.previous.arrays["displacement"]
     data = {"nodes": {}, "cells": {}}
@@ -174,6 +172,7 @@ def gather_state(
     scene_text = _scene_text(problem)
     data["attrs"] = {
         "format": CHECKPOINT_FORMAT,
+        "run_format": RUN_FORMAT,
         "scene": scene_text,
         "scene_sha256": scene_digest(scene_text),
         "mpi_size": comm.size,
@@ -237,10 +236,11 @@ def _check_contents(data: dict, problem: ParticleProblem) -> str | None:
     text = attrs.get("scene")
     if not isinstance(text, str) or attrs.get("scene_sha256") != scene_digest(text):
         return "its record of the scene is damaged (text and digest differ)"
-    # compared as scenes, not as text: a checkpoint written before a key existed holds a
-    # scene without it, which reads as run (scene.RECORDED_BEFORE, else the default)
+    # compared as scenes, not as text: a checkpoint of run-folder format 1 (no run_format
+    # attribute) holds its scene in the old sections, perhaps without keys that it ran
+    # with another value of (scene.FORMAT_1_VALUES)
     try:
-        recorded = recorded_scene_from_text(text)
+        recorded = recorded_scene_from_text(text, int(attrs.get("run_format", 1)))
     except SceneError as e:
         return f"its record of the scene cannot be read ({e})"
     if recorded != problem.scene:
@@ -248,8 +248,6 @@ def _check_contents(data: dict, problem: ParticleProblem) -> str | None:
     needed = {"nodes": ["keys", "displacement"], "cells": ["keys", "vertices", *problem.history]}
     if problem.u_start is not None:
         needed["nodes"].append("displacement_at_step_start")
-    if problem.contact_multiplier is not None:
-        needed["nodes"].append("contact_multiplier")
     if not np.isnan(attrs["previous_time"]):
         needed["nodes"].append("previous_displacement")
     for group, names in needed.items():
@@ -315,9 +313,6 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
     problem.u.x.scatter_forward()
     if problem.u_start is not None:
         problem.u_start.x.array[:] = values_of("nodes", "displacement_at_step_start").ravel()
-    if problem.contact_multiplier is not None:
-        problem.contact_multiplier.x.array[:] = values_of("nodes", "contact_multiplier").ravel()
-        problem.contact_multiplier.x.scatter_forward()
     for name, f in problem.history.items():
         values = values_of("cells", name)
         space = f.function_space
@@ -329,8 +324,8 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         up = values_of("nodes", "previous_displacement").ravel()
         previous = ProblemState(float(attrs["previous_time"]), {"displacement": up})
     dt = float(attrs["dt"])
-    # (absent before 2026-12-19: no stiffening control then; the growth, force_rate_2,
-    # before 2026-12-22: 0, i.e. none sustained yet)
+    # a checkpoint may lack the force rate (its run had no stiffening control) or its
+    # growth force_rate_2 (0: none sustained yet)
     rate = tuple(float(attrs.get(f"force_rate_{i}", float("nan"))) for i in (0, 1))
     rate = (*rate, float(attrs.get("force_rate_2", 0.0)))
     loading = LoadingState(
@@ -343,8 +338,7 @@ def restore(path: str | Path, problem: ParticleProblem) -> Restart:
         force_rate=None if np.isnan(rate[0]) else rate,
     )
     problem.set_time(loading.time)
-    problem.prepare_contact_update()  # the augmented Lagrangian's next multiplier
-    problem.update_force_scale()  # solver.force_rtol: the uninterrupted run's tolerance
+    problem.update_force_scale()  # newton.force_rtol: the uninterrupted run's tolerance
     return Restart(
         loading=loading,
         records=records_from_json(records_text),

@@ -19,6 +19,11 @@ SIGINT, SIGTERM and SIGUSR1 stop a run at its last converged state on every rank
 (run.json 'interrupted', the checkpoint) and exit 130, 143 or 138, without a traceback
 (under Open MPI's mpirun only SIGUSR1 reaches the ranks as such: interrupt.py).
 
+A scene key under its old name or removed (scene.MOVED_KEYS, scene.REMOVED_KEYS) gets one
+line on stderr from rank 0 (``sphere-triax: note: ...``) from ``run``, ``check``, ``study``
+and ``batch``; a removed key with another value than the behaviour that remains is a user
+error.
+
 ``SPHERE_TRIAX_TRACEBACK=1`` adds the traceback of a failure (for developers).
 """
 
@@ -91,7 +96,8 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         type=_petsc_option,
         metavar="KEY=VALUE",
-        help="PETSc option for the SNES/KSP (without prefix), e.g. -p snes_max_it=40",
+        help="PETSc option for the SNES/KSP (without prefix), over the scene's "
+        "newton.petsc_options, e.g. -p snes_max_it=40",
     )
     run.add_argument("--quiet", "-q", action="store_true", help="no per-step log")
     check = sub.add_parser("check", help="validate a scene, print it resolved and its cost")
@@ -154,6 +160,12 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split()) or "(no message)"
 
 
+def _print_notes(notes) -> None:
+    """The notes on old and removed scene keys, once each (call on rank 0 only)."""
+    for note in dict.fromkeys(notes):
+        print(f"sphere-triax: note: {note}", file=sys.stderr, flush=True)
+
+
 def _decide_on_rank0(comm, check):
     """Run ``check`` on rank 0 and give every rank its result, or the same user error."""
     result, error = None, None
@@ -194,7 +206,9 @@ def _check(args, comm) -> int:
         from sphere_triax.estimate import estimate
         from sphere_triax.scene import scene_to_toml
 
-        scene = load_scene(args.scene)
+        notes: list[str] = []
+        scene = load_scene(args.scene, notes)
+        _print_notes(notes)
         print(scene_to_toml(scene), end="")
         print()
         for line in estimate(scene).lines():
@@ -212,7 +226,9 @@ def _prepare_run(args):
     Returns the scene and what to do (run_folder.prepare_run_folder: new, resume, completed)."""
     from sphere_triax.run_folder import prepare_run_folder
 
-    scene = load_scene(args.scene)
+    notes: list[str] = []
+    scene = load_scene(args.scene, notes)
+    _print_notes(notes)
     for key, _ in args.petsc_option:
         check_petsc_option_name(key, f"-p {key}")
     too_big = _too_big(scene, args.scene)
@@ -346,10 +362,10 @@ def _estimated_seconds(scene) -> float:
     from sphere_triax.estimate import estimate
 
     seconds = estimate(scene).seconds
-    if scene.solver.richardson:
-        h = 2 * scene.solver.max_strain_increment
-        solver = dataclasses.replace(scene.solver, richardson=False, max_strain_increment=h)
-        seconds += estimate(dataclasses.replace(scene, solver=solver)).seconds
+    if scene.stepping.richardson:
+        h = 2 * scene.stepping.max_strain_increment
+        stepping = dataclasses.replace(scene.stepping, richardson=False, max_strain_increment=h)
+        seconds += estimate(dataclasses.replace(scene, stepping=stepping)).seconds
     return seconds
 
 
@@ -363,6 +379,7 @@ def _prepare_sweep(args):
     if args.np > 1 and mpirun_command() is None:
         raise UsageError(f"--np {args.np}: no mpirun found beside {sys.executable} or on PATH")
     sweep = load_sweep(args.preset)
+    _print_notes(sweep.notes)
     runs = select(sweep, args.only or (), args.part)
     memory = physical_memory_mb()
     for r in runs:
@@ -518,6 +535,7 @@ def _batch(args, comm) -> int:
                 thread_multiple=MPI.Query_thread() == MPI.THREAD_MULTIPLE,
                 check_processes=args.emit_slurm is None,
             )
+            _print_notes(plan.batch.notes)
             if args.emit_slurm is None:
                 return plan
             path = batch.emit_slurm(plan, args.emit_slurm, args.retry_failed)

@@ -10,19 +10,6 @@ The penalty :math:`k = c\,E/h` (N/mm^3) scales with the element size h at the po
 contact stiffness of one facet, :math:`k h^2`, is then c times an element's elastic
 stiffness :math:`E h`, and the penetration under a pressure p is :math:`p h / (c E)`.
 
-With ``contact.augmented_lagrangian`` the traction is
-:math:`t_i = \langle \lambda_i + k (x_i - w_i) \rangle_+`, with the signed gap, and the
-multiplier :math:`\lambda` (a displacement-like field, component i for wall i) takes the
-converged traction of each sub-step when the next one starts (one Uzawa update per sub-step,
-lagged: :meth:`RigidWalls.prepare_multiplier_update`). Where a node was already in contact,
-the penetration is then :math:`(t_i - \lambda_i) / k`, the traction's change over one
-sub-step over k, instead of :math:`t_i / k`; nodes that join the patch in the current
-sub-step still have :math:`\lambda = 0` and the plain penalty's penetration. The tangent,
-and Newton's search of the contact active set, is that of the penalty k alone. A node that
-carried traction keeps it until it leaves the wall by :math:`\lambda_i / k`. The update
-holds at the nodes of the multiplier's space (the traction is interpolated there); between
-them the residual sees the interpolant, which the bracket keeps >= 0 at the patch edge.
-
 Only declared walls add integrals; a scene with one wall compiles one contact term.
 """
 
@@ -33,7 +20,6 @@ import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
-from sphere_triax import compat
 from sphere_triax.scene import AXES
 
 #: The octant carries a quarter of each contact patch: the patch on the +x wall is a disc
@@ -45,9 +31,7 @@ OCTANT_TO_PARTICLE_FORCE = 4.0
 class RigidWalls:
     """Penalty contact terms, wall positions and wall forces for the declared walls."""
 
-    def __init__(self, mesh, axes, radius, penalty, ds_curved, multiplier_space=None):
-        """``multiplier_space`` (the displacement's): the lagged augmented Lagrangian, its
-        multiplier :attr:`multiplier` living there; None = the plain penalty."""
+    def __init__(self, mesh, axes, radius, penalty, ds_curved):
         self.axes = tuple(axes)
         self.radius = radius
         self.penalty = fem.Constant(mesh, float(penalty))
@@ -55,54 +39,18 @@ class RigidWalls:
         self._x = ufl.SpatialCoordinate(mesh)
         self.positions = {i: fem.Constant(mesh, float(radius)) for i in self.axes}
         self._force_forms = None
-        #: contact pressure (MPa) at the last converged sub-step, component i for wall i
-        self.multiplier: fem.Function | None = None
-        self._multiplier_update = None
-        if multiplier_space is not None:
-            self.multiplier = fem.Function(multiplier_space, name="contact_multiplier")
 
     def penetration(self, u, axis: int):
         return ufl.max_value(self._x[axis] + u[axis] - self.positions[axis], 0.0)
 
     def traction(self, u, axis: int):
-        """Contact pressure (MPa) on wall ``axis``: k g, or <lambda + k (x - w)>_+."""
-        if self.multiplier is None:
-            return self.penalty * self.penetration(u, axis)
-        gap = self._x[axis] + u[axis] - self.positions[axis]
-        return ufl.max_value(self.multiplier[axis] + self.penalty * gap, 0.0)
+        """Contact pressure (MPa) on wall ``axis``: k g."""
+        return self.penalty * self.penetration(u, axis)
 
     def residual(self, u, v):
         """Virtual work of the wall tractions (sign: it enters F(u; v) = 0 with +)."""
         terms = [self.traction(u, i) * v[i] * self._ds for i in self.axes]
         return sum(terms[1:], terms[0])
-
-    def compile_multiplier_update(self, u) -> None:
-        """The multiplier's update: the traction at the nodes of its space (none without
-        the augmented Lagrangian). Inside the particle the gap is negative and the traction
-        0, so one expression serves every node."""
-        if self.multiplier is None:
-            return
-        space = self.multiplier.function_space
-        zero = ufl.as_ufl(0.0)
-        value = ufl.as_vector([self.traction(u, i) if i in self.axes else zero for i in range(3)])
-        self._multiplier_update = fem.Expression(value, compat.quadrature_points(space))
-        self._multiplier_next = fem.Function(space)
-
-    def prepare_multiplier_update(self) -> None:
-        """Evaluate the next multiplier, the traction now (call at a converged state). It
-        goes into the residual only with :meth:`apply_multiplier_update`, at the next solve:
-        until then the converged state's measurements see the traction it converged with
-        (with lambda already updated, the same displacement would give t + k g)."""
-        if self._multiplier_update is not None:
-            self._multiplier_next.interpolate(self._multiplier_update)
-
-    def apply_multiplier_update(self) -> None:
-        """lambda <- the traction of :meth:`prepare_multiplier_update` (a scratch function:
-        interpolating an expression of lambda into lambda would read nodes that neighbouring
-        cells have already updated)."""
-        if self._multiplier_update is not None:
-            self.multiplier.x.array[:] = self._multiplier_next.x.array
-            self.multiplier.x.scatter_forward()
 
     def set_displacements(self, d: np.ndarray) -> None:
         """Move the walls to w_i = R0 - d_i."""

@@ -130,9 +130,9 @@ def estimated_cells(scene: Scene) -> float:
 
 def load_substeps(scene: Scene) -> int:
     """Sub-steps of the load stepping without cutbacks: every reported interval is cut into
-    pieces no longer than solver.max_strain_increment."""
+    pieces no longer than stepping.max_strain_increment."""
     ld = scene.loading
-    largest = scene.solver.max_strain_increment
+    largest = scene.stepping.max_strain_increment
     if ld.output_strains:
         points = (0.0, *ld.output_strains)
         lengths = [b - a for a, b in zip(points, points[1:], strict=False)]

@@ -9,7 +9,7 @@ analytic model, matplotlib's Agg canvas).
 Reference, per loading. The anchor is the finest point: the most estimated dofs (mesh
 size, pole size and degree together), then the highest quadrature degree, then the smallest
 step (or [sweep] reference). The points whose scene differs from the anchor's only in
-solver.max_strain_increment and solver.richardson give sub-step sequences (a Richardson run
+stepping.max_strain_increment and stepping.richardson give sub-step sequences (a Richardson run
 gives two: F(h) and F(2h) = 2 F - F_est); the two finest, if each reported interval has r
 times the sub-steps in one as in the other, give the first-order Richardson extrapolation
 F_ref = (r F_fine - F_coarse) / (r - 1) (the load-step error is first order:
@@ -103,7 +103,7 @@ def read_result(out: Path, run: SweepRun, strains, kept: Path | None = None) -> 
     cols = read_csv_columns(root / run.folder / "curves.csv")
     forces = at_strains(cols, strains, ("F_x", "F_y", "F_z"))
     est = None
-    if run.scene.solver.richardson:
+    if run.scene.stepping.richardson:
         est = at_strains(cols, strains, ("F_x_est", "F_y_est", "F_z_est"))
     return RunResult(run, cost, forces, est, root)
 
@@ -113,9 +113,9 @@ def substep_counts(scene: Scene, strains) -> list[tuple[tuple[int, ...], str]]:
     """Sub-steps per reported interval of each run a scene makes (as stepping.py splits
     them): [(counts, "fine")] for a plain run, and (counts of 2h, "coarse") too for
     Richardson (its fine run refines the coarse one twice)."""
-    h = scene.solver.max_strain_increment
+    h = scene.stepping.max_strain_increment
     lengths = np.diff((0.0, *strains))
-    if not scene.solver.richardson:
+    if not scene.stepping.richardson:
         return [(tuple(max(1, math.ceil(L / h - 1e-9)) for L in lengths), "fine")]
     coarse = tuple(max(1, math.ceil(L / (2 * h) - 1e-9)) for L in lengths)
     return [(tuple(2 * c for c in coarse), "fine"), (coarse, "coarse")]
@@ -129,7 +129,7 @@ def fineness(scene: Scene) -> tuple:
     return (
         -estimate(scene).dofs,
         -scene.mesh.resolved_quadrature_degree(),
-        scene.solver.max_strain_increment,
+        scene.stepping.max_strain_increment,
     )
 
 
@@ -137,10 +137,10 @@ def _without_step(scene: Scene) -> Scene:
     """The scene but for how it steps: the runs that one load-step extrapolation combines.
     The step control by stiffening counts as stepping: a Richardson run has it off unless
     it names it (scene.py), a plain one on by default."""
-    solver = dataclasses.replace(
-        scene.solver, max_strain_increment=1.0, richardson=False, stiffening_limit=0.0
+    stepping = dataclasses.replace(
+        scene.stepping, max_strain_increment=1.0, richardson=False, stiffening_limit=0.0
     )
-    return dataclasses.replace(scene, solver=solver)
+    return dataclasses.replace(scene, stepping=stepping)
 
 
 @dataclass
@@ -271,7 +271,9 @@ def _unsymmetrised_reference(
     cutbacks = sum(results[x.name].cost["cutbacks"] for x in group if results[x.name].completed)
     if cutbacks:
         how += f" ({cutbacks} cutbacks in these runs: their sequences are not exactly nested)"
-    controlled = [x.point for x in group if x.point in (p1, p2) and x.scene.solver.stiffening_limit]
+    controlled = [
+        x.point for x in group if x.point in (p1, p2) and x.scene.stepping.stiffening_limit
+    ]
     if controlled:
         how += (
             f" (the step control by stiffening was on in {', '.join(sorted(set(controlled)))}: "
@@ -303,7 +305,7 @@ def step_series(sweep: Sweep, loading: str, results: dict[str, RunResult], ref: 
         return []
     groups: list[tuple[Scene, list[SweepRun]]] = []  # scenes hold dicts: not hashable
     for r in sweep.runs_of(loading):
-        if r.scene.solver.richardson or not results[r.name].completed:
+        if r.scene.stepping.richardson or not results[r.name].completed:
             continue
         key = _without_step(r.scene)
         match = next((g for k, g in groups if k == key), None)
@@ -313,7 +315,7 @@ def step_series(sweep: Sweep, loading: str, results: dict[str, RunResult], ref: 
             match.append(r)
     out = []
     for _, runs in groups:
-        runs.sort(key=lambda r: -r.scene.solver.max_strain_increment)
+        runs.sort(key=lambda r: -r.scene.stepping.max_strain_increment)
         counts = [np.array(substep_counts(r.scene, sweep.strains)[0][0]) for r in runs]
         chain: list[int] = []
         for start in range(len(runs)):  # the longest halving chain from any start
@@ -337,7 +339,7 @@ def step_series(sweep: Sweep, loading: str, results: dict[str, RunResult], ref: 
                 loading,
                 label,
                 tuple(r.point for r in chosen),
-                tuple(r.scene.solver.max_strain_increment for r in chosen),
+                tuple(r.scene.stepping.max_strain_increment for r in chosen),
                 tuple(int(results[r.name].cost["cutbacks"]) for r in chosen),
                 diffs.T.tolist(),
                 orders.T.tolist(),

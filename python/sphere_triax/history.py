@@ -22,16 +22,14 @@ from sphere_triax.material import J2Plasticity
 
 class PlasticHistory:
     """Plastic metric G (identity at rest), equivalent plastic strain and the yielding flag
-    (1 where the last sub-step flowed), and, for return maps that need the sub-step's start
-    (``constitutive_substeps > 1`` or ``return_map = "midpoint"``), the last converged
-    displacement ``u_start``."""
+    (1 where the last sub-step flowed), and, for the return map that needs the sub-step's
+    start (``return_map = "midpoint"``), the last converged displacement ``u_start``."""
 
     def __init__(
         self,
         material: J2Plasticity,
         u: fem.Function,
         quadrature_degree: int,
-        constitutive_substeps: int = 1,
         return_map: str = "radial",
     ):
         V = u.function_space
@@ -50,24 +48,20 @@ class PlasticHistory:
         self.u = u
         self.u_start: fem.Function | None = None
         F = ufl.Identity(3) + ufl.grad(u)
-        midpoint = return_map == "midpoint"
-        G_last, dep, F_start = G, 0.0, None
-        if constitutive_substeps > 1 or midpoint:
+        F_start = None  # the last converged F, for the midpoint return only
+        if return_map == "midpoint":
             self.u_start = fem.Function(V, name="displacement_at_step_start")
             F_start = ufl.Identity(3) + ufl.grad(self.u_start)
-        if constitutive_substeps > 1:
-            G_last, dep = material.substep_metric(F_start, F, G, constitutive_substeps)
-        F_mid = F_start if midpoint else None
         #: Kirchhoff stress at the current displacement, from the committed state
-        self.kirchhoff = material.kirchhoff(F, G_last, F_mid)
+        self.kirchhoff = material.kirchhoff(F, G, F_start)
         points = compat.quadrature_points(Qt)
         self._next = {k: fem.Function(f.function_space) for k, f in self.fields.items()}
         self._updates = {
-            "plastic_metric": fem.Expression(material.updated_metric(F, G_last, F_mid), points),
+            "plastic_metric": fem.Expression(material.updated_metric(F, G, F_start), points),
             "equivalent_plastic_strain": fem.Expression(
-                ep + dep + material.plastic_strain_increment(F, G_last, F_mid), points
+                ep + material.plastic_strain_increment(F, G, F_start), points
             ),
-            "yielding": fem.Expression(material.yielding(F, G_last), points),
+            "yielding": fem.Expression(material.yielding(F, G), points),
         }
 
     def commit(self) -> None:

@@ -255,30 +255,6 @@ class J2Plasticity:
         dep = ufl.conditional(plastic, _SQRT_2_3 * size / (2.0 * mu_bar), 0.0)
         return s, dep
 
-    def substep_metric(self, F_start, F, G, substeps: int):
-        """Plastic metric from which the last of ``substeps`` trial-and-return increments
-        starts, with F interpolated linearly from ``F_start`` (last converged state) to F.
-
-        One radial return over a step that turns the strain path is first-order wrong in
-        the step; k returns along the interpolated path divide that error by about k
-        (sub-incrementation, Sloan 1987). Within the step each return keeps tr(b_e) (Simo's
-        update); the committed metric is made unimodular by :meth:`updated_metric`. All of
-        it is UFL, so ``ufl.derivative`` differentiates through every sub-increment and the
-        tangent stays consistent. Returns the metric and the summed plastic strain increment
-        of the first ``substeps - 1`` returns."""
-        mu = self.elastic.mu
-        eps_p = 0.0
-        for k in range(1, substeps):
-            Fk = F_start + (k / substeps) * (F - F_start)
-            be_tr, s_tr, norm, f_tr = self._trial(Fk, G)
-            Ie = ufl.tr(be_tr) / 3.0
-            s = ufl.conditional(ufl.gt(f_tr, 0.0), self.yield_radius(Fk) / norm, 1.0) * s_tr
-            eps_p = eps_p + _SQRT_2_3 * ufl.max_value(f_tr, 0.0) / (2.0 * mu * Ie)
-            be = s / mu + Ie * ufl.Identity(3)
-            Fk_inv = ufl.inv(Fk)
-            G = ufl.det(Fk) ** (2.0 / 3.0) * Fk_inv * be * Fk_inv.T
-        return G, eps_p
-
     def updated_metric(self, F, G, F_start=None):
         """Plastic metric after the step, from det(s/mu + x I) = 1 solved in closed form."""
         A = self.deviator(F, G, F_start) / self.elastic.mu

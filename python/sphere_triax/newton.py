@@ -67,9 +67,10 @@ def choose_linear_solver(requested: str, num_dofs: int, plastic: bool, ranks: in
 def petsc_options(
     scene: Scene, extra: dict[str, str] | None = None, linear_solver: str | None = None
 ) -> dict[str, str]:
-    """The resolved SNES/KSP options: presets, then the scene's, then the command line's.
-    ``linear_solver`` is the resolved choice (required when the scene says "auto")."""
-    s = scene.solver
+    """The resolved SNES/KSP options: presets, then the scene's (newton.petsc_options), then
+    the command line's (``extra``). ``linear_solver`` is the resolved choice (required when
+    the scene says "auto")."""
+    s = scene.newton
     linear_solver = linear_solver or s.linear_solver
     if linear_solver not in LINEAR_SOLVERS:
         raise ValueError(f"linear solver {linear_solver!r} is not resolved (choose_linear_solver)")
@@ -83,7 +84,7 @@ def petsc_options(
         # iterations (uniaxial first yield: 22 its); below 1e-3 PETSc falls back to a fixed
         # step, which escapes the kink (same sub-step: 9 its; benchmarks/results/newton.md).
         "snes_linesearch_minlambda": "1e-3",
-        "snes_max_it": str(s.max_newton_iterations),
+        "snes_max_it": str(s.max_iterations),
         "snes_divergence_tolerance": "-1",
     }
     opts.update(LINEAR_SOLVERS[linear_solver])

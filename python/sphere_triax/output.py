@@ -7,8 +7,9 @@ curves.h5 before curves.csv, so the CSV is never ahead of it), and field files g
 ``DIR/fields.partial/`` which is renamed to ``DIR/fields/`` when the run ends. Every
 ``output.checkpoint_interval`` reported steps, and when a run stops or is interrupted,
 ``DIR/checkpoint.h5`` (checkpoint.py) is written after the curves; a completed run deletes
-it. ``DIR/run.json`` says whether the run completed, stopped or was interrupted, and why; it
-is written last. A resumed run rewrites the curves from the checkpoint's records and writes
+it. ``DIR/run.json`` says whether the run completed, stopped or was interrupted, and why, and
+the run-folder format (``format``: scene.RUN_FORMAT, how its scene.toml reads); it is
+written last. A resumed run rewrites the curves from the checkpoint's records and writes
 its fields as a new segment (``fields_resume<n>.xdmf``: the partition may have changed).
 Only rank 0 writes the small files, and a write that fails there raises
 :class:`~sphere_triax.files.OutputError` on every rank; the XDMF writer is collective. Of an
@@ -42,7 +43,7 @@ from sphere_triax.run_folder import (
     publish_fields,
     remove_results,
 )
-from sphere_triax.scene import Scene, scene_to_toml
+from sphere_triax.scene import RUN_FORMAT, Scene, scene_to_toml
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ SCHEMA = (
     Column("free_radius", "mm", "radius of the best-fit sphere about the centre, free surface"),
     Column("free_radius_spread", "mm", "RMS deviation of the free surface from that sphere"),
     *(
-        Column(f"F_{a}_est", "N", f"extrapolated force on wall {a} (solver.richardson only)")
+        Column(f"F_{a}_est", "N", f"extrapolated force on wall {a} (stepping.richardson only)")
         for a in "xyz"
     ),
     *(
@@ -97,7 +98,7 @@ SCHEMA = (
     Column("coalesced_<a>-<b>", "-", "1 once the plastic zones of walls a and b touch", csv=False),
 )
 CSV_COLUMNS = tuple(c.name for c in SCHEMA if c.csv)
-#: Columns only a run with solver.richardson has (written where present).
+#: Columns only a run with stepping.richardson has (written where present).
 ESTIMATE_COLUMNS = tuple(f"F_{a}_{k}" for k in ("est", "err") for a in "xyz")
 EXTRA_COLUMNS = tuple(c.name for c in SCHEMA if not c.csv)
 
@@ -384,6 +385,7 @@ class RunWriter:
         atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
         last = outcome.records[-1]
         summary = {
+            "format": RUN_FORMAT,
             "status": status,
             "message": outcome.message,
             "reported_steps": len(outcome.records) - 1,

@@ -167,6 +167,37 @@ def check_creatable(folder: str | Path, option: str = "--out") -> None:
         raise RunFolderError(f"{option} {folder}: cannot write in {parent} (permission denied)")
 
 
+def run_format(folder: str | Path):
+    """The run-folder format of ``folder`` (scene.RUN_FORMAT for this tool's runs): its
+    run.json's "format", 1 for a run.json without one. A run that has written no run.json
+    (still running, or killed) has its checkpoint's, else 1. An unreadable run.json counts
+    as 1 here (reading its status says what is wrong with it)."""
+    folder = Path(folder)
+    summary = folder / "run.json"
+    if summary.exists():
+        try:
+            return json.loads(summary.read_text(encoding="utf-8")).get("format", 1)
+        except (OSError, ValueError, AttributeError):
+            return 1
+    if (folder / CHECKPOINT).is_file():
+        import h5py  # noqa: PLC0415
+
+        try:
+            with h5py.File(folder / CHECKPOINT, "r") as f:
+                return int(f.attrs.get("run_format", 1))
+        except (OSError, ValueError, TypeError):
+            return 1
+    return 1
+
+
+def recorded_scene(folder: str | Path):
+    """The resolved scene.toml of the run in ``folder``, as the run made it: read at the
+    folder's :func:`run_format` (scene.load_recorded_scene). Raises SceneError."""
+    from sphere_triax.scene import load_recorded_scene  # noqa: PLC0415
+
+    return load_recorded_scene(Path(folder) / "scene.toml", run_format(folder))
+
+
 def scene_digest(scene_text: str) -> str:
     """SHA-256 of a resolved scene's TOML text (what a checkpoint is tied to)."""
     return hashlib.sha256(scene_text.encode()).hexdigest()
@@ -212,19 +243,14 @@ def prepare_run_folder(
 def _resume_mode(folder: Path, scene, scene_file) -> str:
     """``resume`` or ``completed`` for ``--resume`` into a folder with results, or the one
     line that says why it cannot be resumed."""
-    from sphere_triax.scene import (  # noqa: PLC0415
-        SceneError,
-        load_recorded_scene,
-        scene_to_dict,
-        scene_to_toml,
-    )
+    from sphere_triax.scene import SceneError, scene_to_dict  # noqa: PLC0415
 
     where = f"--out {folder}: --resume"
     resolved = folder / "scene.toml"
     if not resolved.is_file():
         raise RunFolderError(f"{where}: no scene.toml there (not a run of this tool)")
     try:
-        theirs = load_recorded_scene(resolved)
+        theirs = recorded_scene(folder)
     except SceneError as e:
         raise RunFolderError(f"{where}: {e}") from None
     if scene is not None and theirs != scene:
@@ -241,7 +267,7 @@ def _resume_mode(folder: Path, scene, scene_file) -> str:
             f"{where}: no {CHECKPOINT} to resume from (output.checkpoint_interval = 0, or "
             "killed before the first one); give --overwrite to start again"
         )
-    _check_checkpoint(checkpoint, scene_to_toml(theirs))
+    _check_checkpoint(checkpoint, theirs)
     return "resume"
 
 
@@ -254,13 +280,17 @@ def _first_difference(mine: dict, theirs: dict) -> str:
     return "they differ"
 
 
-def _check_checkpoint(path: Path, scene_text: str) -> None:
-    """The checkpoint's format and scene digest (the fields are checked when read)."""
+def _check_checkpoint(path: Path, scene) -> None:
+    """The checkpoint's format and its record of the scene, which must be ``scene`` (the
+    fields are checked when read)."""
     import h5py  # noqa: PLC0415
+
+    from sphere_triax.scene import SceneError, recorded_scene_from_text  # noqa: PLC0415
 
     try:
         with h5py.File(path, "r") as f:
             fmt, digest = f.attrs.get("format"), f.attrs.get("scene_sha256")
+            text, scene_format = f.attrs.get("scene"), f.attrs.get("run_format", 1)
     except OSError as e:
         raise RunFolderError(
             f"{path}: unreadable checkpoint ({_reason(e)}); give --overwrite to start again"
@@ -270,7 +300,17 @@ def _check_checkpoint(path: Path, scene_text: str) -> None:
             f"{path}: not a checkpoint of this tool (format {fmt!r}); give --overwrite to start "
             "again"
         )
-    if digest != scene_digest(scene_text):
+    text = text.decode() if isinstance(text, bytes) else text
+    if not isinstance(text, str) or digest != scene_digest(text):
+        raise RunFolderError(
+            f"{path}: its record of the scene is damaged; give --overwrite to start again"
+        )
+    # compared as scenes: a checkpoint of run-folder format 1 holds the old sections
+    try:
+        same = recorded_scene_from_text(text, int(scene_format)) == scene
+    except (SceneError, ValueError, TypeError):
+        same = False
+    if not same:
         raise RunFolderError(
             f"{path}: written for another scene than the folder's scene.toml; give --overwrite "
             "to start again"

@@ -5,6 +5,14 @@ and a check; an unknown key, a wrong type or an impossible value raises :class:`
 with one line that names the key (``material.poisson: must be < 0.5, got 0.5``). The CLI
 turns that into exit status 2 without a traceback.
 
+The sections (:data:`SECTIONS`): particle, material, loading, mesh, contact, newton (Newton
+and its linear solver), stepping (the sub-steps of the load and what a failed one does),
+constitutive (the integration of the plastic flow), output. Each field carries a one-line
+``doc`` (and a ``unit``) in its metadata, from which the key reference is generated. A key
+under its old name (:data:`MOVED_KEYS`: the former ``[solver]`` section) loads in its new
+place, and a removed key (:data:`REMOVED_KEYS`) with the behaviour that remains is left
+out, each with a note; a removed key with any other value is refused.
+
 Units: mm, N, MPa, s (so stresses and moduli in MPa = N/mm^2, rates in mm/s).
 """
 
@@ -26,27 +34,34 @@ class SceneError(ValueError):
     """A user error in a scene: the message is one line naming the key and the problem."""
 
 
-#: Most sub-increments the compiled return map unrolls (validated with the solver keys).
-MAX_CONSTITUTIVE_SUBSTEPS = 6
+def _key(default: Any = dataclasses.MISSING, *, doc: str, unit: str | None = None, **kwargs):
+    """A scene field with its one-line description (and unit) for the key reference."""
+    metadata = {"doc": doc} if unit is None else {"doc": doc, "unit": unit}
+    return field(default=default, metadata=metadata, **kwargs)
 
 
 @dataclass(frozen=True)
 class Particle:
     """The undeformed sphere."""
 
-    radius: float = 0.5  # mm
+    radius: float = _key(0.5, doc="radius of the undeformed sphere", unit="mm")
 
 
 @dataclass(frozen=True)
 class Material:
     """Compressible neo-Hookean elasticity, optionally with von Mises perfect plasticity."""
 
-    young: float = 10000.0  # MPa
-    poisson: float = 0.3
-    yield_stress: float | None = None  # MPa; None = purely elastic scene
+    young: float = _key(10000.0, doc="Young's modulus of the neo-Hookean solid", unit="MPa")
+    poisson: float = _key(0.3, doc="Poisson's ratio, in (-1, 0.5)")
+    yield_stress: float | None = _key(
+        None, doc="von Mises yield stress of perfect plasticity; absent: elastic", unit="MPa"
+    )
     # Which stress the von Mises criterion bounds: Kirchhoff tau (Simo's choice, default)
     # or Cauchy sigma = tau / J (the paper says only "von Mises").
-    yield_measure: str = "kirchhoff"
+    yield_measure: str = _key(
+        "kirchhoff",
+        doc='stress the yield criterion bounds: "kirchhoff" (tau) or "cauchy" (tau / J)',
+    )
 
 
 @dataclass(frozen=True)
@@ -61,12 +76,18 @@ class Loading:
     max(path) / steps.
     """
 
-    rates: tuple[float, float, float] = (1.0, 1.0, 1.0)  # mm/s
-    walls: tuple[str, ...] = AXES
-    final_strain: float = 0.2
-    steps: int = 20
-    output_strains: tuple[float, ...] = ()
-    path: tuple[float, ...] = ()
+    rates: tuple[float, float, float] = _key(
+        (1.0, 1.0, 1.0), doc="inward speed of the walls normal to x, y, z; 0: fixed", unit="mm/s"
+    )
+    walls: tuple[str, ...] = _key(AXES, doc="axes whose pair of walls is there")
+    final_strain: float = _key(0.2, doc="last strain d / R0 of the fastest wall")
+    steps: int = _key(20, doc="number of reported states, at equal strain increments")
+    output_strains: tuple[float, ...] = _key(
+        (), doc="strains to report at instead (strictly increasing); the run ends at the last"
+    )
+    path: tuple[float, ...] = _key(
+        (), doc="strain waypoints of the fastest wall (load, unload, ...); replaces final_strain"
+    )
 
     @property
     def fastest_rate(self) -> float:
@@ -108,14 +129,18 @@ class Loading:
 class Mesh:
     """gmsh octant of the sphere; optional refinement around the contact poles."""
 
-    size: float = 0.05  # mm, element size away from the poles
-    degree: int = 2  # Lagrange degree of displacement (and of the geometry)
+    size: float = _key(0.05, doc="element size away from the poles", unit="mm")
+    degree: int = _key(2, doc="Lagrange degree of the displacement and the geometry: 1, 2 or 3")
     # Refinement at the poles of the declared walls, on by default: the first contact patch
     # (radius ~R0 sqrt(2 strain), 0.07 mm at strain 0.01) must span several elements, or
-    # the walls of a 1:1:1 scene differ by 10 % there (issue 8 note). Defaults: size / 4
-    # within 0.25 pole_radius of the pole, growing linearly back to size at 3 size.
-    pole_size: float | None = None  # mm; None = size / 4
-    pole_radius: float | None = None  # mm; None = 3 size
+    # the walls of a 1:1:1 scene differ by 10 % there. Defaults: size / 4 within
+    # 0.25 pole_radius of the pole, growing linearly back to size at 3 size.
+    pole_size: float | None = _key(
+        None, doc="element size at the poles of the walls; absent: size / 4", unit="mm"
+    )
+    pole_radius: float | None = _key(
+        None, doc="distance from a pole where the size is back to size; absent: 3 size", unit="mm"
+    )
     # A second zone over the whole contact patch, on by default: the patch grows to
     # R0 sqrt(1 - (1 - e)^2) (0.22 mm at strain 0.1), far past the pole zone, and where its
     # edge crosses elements of the bulk size the three walls of a 1:1:1 scene differ by up
@@ -123,15 +148,25 @@ class Mesh:
     # patch_size out to the largest patch radius of each wall over the loading, growing
     # back to size over 1.5 size beyond it (size_zones below). Part of the pole
     # refinement: pole_size = size (a uniform mesh) has neither.
-    patch_refinement: bool = True
-    # mm; None = size / 2, but not below R0 / 10 and not above size: meshes of <= 0.06 mm
-    # put the walls within 1 % without it, so finer than R0 / 10 buys nothing there.
-    patch_size: float | None = None
-    quadrature_degree: int | None = None  # None: 2 * degree - 1 (>= 2)
+    patch_refinement: bool = _key(
+        True, doc="refine each wall's whole contact patch over the loading to patch_size"
+    )
+    # None = size / 2, but not below R0 / 10 and not above size: meshes of <= 0.06 mm put
+    # the walls within 1 % without it, so finer than R0 / 10 buys nothing there.
+    patch_size: float | None = _key(
+        None,
+        doc="element size over the contact patch; absent: size / 2, in [R0 / 10, size]",
+        unit="mm",
+    )
+    quadrature_degree: int | None = _key(
+        None, doc="quadrature degree of the volume integrals; absent: 2 degree - 1, at least 2"
+    )
     # Mesh one third of the octant and rotate it twice about (1, 1, 1), so the mesh maps
     # onto itself under x -> y -> z (mesh.py); the pole refinement is then on all three
     # poles, whichever walls the scene declares.
-    symmetric: bool = False
+    symmetric: bool = _key(
+        False, doc="a mesh that maps onto itself under x -> y -> z (refined at all three poles)"
+    )
 
     def resolved_pole_size(self) -> float:
         return self.size / 4 if self.pole_size is None else self.pole_size
@@ -154,83 +189,107 @@ class Mesh:
 class Contact:
     """Penalty contact: pressure = penalty_factor * E / h_pole * penetration."""
 
-    penalty_factor: float = 100.0
-    # Lagged augmented Lagrangian (contact.py): after each converged sub-step the wall
-    # traction becomes a multiplier, so where a node was in contact the penalty carries only
-    # the traction's change over one sub-step. Measured on the particle: a third to a half of
-    # the penetration, but the forces move by <= 0.2 points, because the nodes joining the
-    # patch keep the plain penalty's; no fewer Newton iterations. Off by default
-    # (benchmarks/results/newton_budget.md, 2026-12-19).
-    augmented_lagrangian: bool = False
+    penalty_factor: float = _key(
+        100.0, doc="penalty stiffness in units of E / h_pole (h_pole: the element size there)"
+    )
 
 
 @dataclass(frozen=True)
-class Solver:
-    """Nonlinear and linear solver; ``petsc_options`` override the presets."""
+class Newton:
+    """Newton's method on each sub-step and its linear solver; ``petsc_options`` override
+    the presets (newton.py)."""
 
-    # "auto" (by size, law and process count: newton.choose_linear_solver), "mumps" (direct
-    # LU) or "gamg" (GMRES + algebraic multigrid)
-    linear_solver: str = "auto"
-    max_newton_iterations: int = 25
+    # "auto" chooses by size, law and process count (newton.choose_linear_solver)
+    linear_solver: str = _key(
+        "auto", doc='"mumps" (direct LU), "gamg" (GMRES + algebraic multigrid) or "auto"'
+    )
+    max_iterations: int = _key(25, doc="Newton iterations before a sub-step counts as failed")
     # Convergence stated as force accuracy: a nodal residual of 1e-6 N moves the wall forces
     # (10-500 N) by ~1e-9 relative; tighter tolerances only add the last Newton iteration.
-    rtol: float = 1e-8
-    atol: float = 1e-6  # N, nodal residual of the octant
+    rtol: float = _key(1e-8, doc="convergence: residual norm relative to the first one")
+    atol: float = _key(
+        1e-6, doc="convergence: residual norm of the octant's nodal forces", unit="N"
+    )
     # Convergence relative to the load: Newton also stops once the residual norm is below
     # force_rtol x the largest wall force of the last converged step (N); 0 = off (atol
     # alone). The first, unloaded step keeps atol. 1e-4 saves 11-21 % of the iterations and
     # moves the forces by < 3e-4 relative (benchmarks/results/newton_budget.md): right for
     # production runs (the paper preset uses it), wrong for step-convergence studies, whose
     # differences between step sizes are of that size; so off by default.
-    force_rtol: float = 0.0
-    line_search: str = "l2"  # fewer Newton iterations than bt, same forces (issue 8 note)
-    # The matrix Newton solves with: "exact", the consistent tangent (non-symmetric where the
-    # material flows: the finite-strain return map), or "symmetric", its symmetric part
-    # (J + J^T) / 2, which MUMPS factorises as LDL^T (half the work of LU). The residual is
-    # the same, so Newton converges to the same state; near the solution the convergence is
-    # linear at the (small) rate of the asymmetry instead of quadratic
-    # (benchmarks/results/newton_budget.md).
-    tangent: str = "exact"
-    # The floor of a sub-step: nominal / 2**max_cutbacks; a sub-step that fails there ends
-    # the interval's attempts (stepping.py).
-    max_cutbacks: int = 8
-    # A failed sub-step is tried again at this fraction of itself (never below the floor).
+    force_rtol: float = _key(
+        0.0, doc="convergence also below this fraction of the largest wall force; 0: off"
+    )
+    # fewer Newton iterations than bt, the same forces (benchmarks/results/newton.md)
+    line_search: str = _key("l2", doc="PETSc line search of Newton: l2, bt, basic or cp")
+    # "exact" is the consistent tangent (non-symmetric where the material flows: the
+    # finite-strain return map); "symmetric" its symmetric part (J + J^T) / 2, which MUMPS
+    # factorises as LDL^T (half the work of LU). The residual is the same, so Newton
+    # converges to the same state; near the solution the convergence is linear at the
+    # (small) rate of the asymmetry instead of quadratic (benchmarks/results/newton_budget.md).
+    tangent: str = _key(
+        "exact", doc='matrix Newton solves with: "exact" or "symmetric", (J + J^T) / 2'
+    )
+    petsc_options: dict[str, str] = _key(
+        doc="PETSc options of the solver, without the leading '-', over the presets",
+        default_factory=dict,
+    )
+
+
+@dataclass(frozen=True)
+class Stepping:
+    """How each reported interval is split into sub-steps and what a failed one does
+    (stepping.py)."""
+
+    # The accuracy of the plastic time integration: a single converged step to strain 0.1
+    # is 13 % off the incremental answer; 0.01 and 0.005 differ by ~1 %
+    # (benchmarks/results/plastic_convergence.md).
+    max_strain_increment: float = _key(0.01, doc="largest strain increment of one sub-step")
+    # A sub-step that fails at nominal / 2**max_cutbacks ends the interval's attempts.
+    max_cutbacks: int = _key(8, doc="cut-backs below the nominal sub-step, as powers of 2")
     # A quarter, as Abaqus/Standard's default: at the onset of stage 4 a halved step fails
-    # again and each failed attempt costs the full max_newton_iterations; 0.5 (halving, the
-    # rule until 2026-12-18) reproduces the runs measured before (benchmarks/results/hard.md),
-    # up to one more try at the floor after a sub-step clipped at the interval's end.
-    cutback_factor: float = 0.25
+    # again and each failed attempt costs the full newton.max_iterations. 0.5 (halving) is
+    # the rule benchmarks/results/hard.md and the front were measured with; it gives their
+    # runs, up to one more try at the floor after a sub-step clipped at the interval's end.
+    cutback_factor: float = _key(
+        0.25, doc="fraction of itself at which a failed sub-step is tried again"
+    )
     # Step control by stiffening (after Bergan's current stiffness parameter): when the
     # rate of the wall forces grew faster than that of F ~ strain^2 over each of the last
     # two converged sub-steps, the next one is at most as long as the load over which, at
-    # the last growth, the rate grows by this factor (stepping.stiffening); 0 = off. For
-    # the stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
-    # fails (benchmarks/results/hard.md). On by default since 2026-12-22, off (0) when
-    # not given with richardson = true, whose pair of runs must nest.
-    stiffening_limit: float = 1.25
-    # Largest strain increment of one sub-step (accuracy of the plastic time integration:
-    # a single converged step to strain 0.1 is 13 % off the incremental answer; 0.01 vs
-    # 0.005 differ by ~1 %, benchmarks/results/plastic_convergence.md).
-    max_strain_increment: float = 0.01
-    # Trial-and-return sub-increments of the constitutive update within one load step, along
-    # F interpolated from the step's start (1 = plain backward-Euler radial return).
-    constitutive_substeps: int = 1
-    # The J2 return map: "radial" (backward Euler: the flow direction at the step's end,
-    # first order in the load step) or "midpoint" (the direction from the mean of the
-    # start and end stresses, second order along a smooth path; material.py).
-    return_map: str = "radial"
-    # Run twice (sub-steps 2h, then h) and extrapolate the forces: F_x_est, F_x_err columns.
-    richardson: bool = False
-    petsc_options: dict[str, str] = field(default_factory=dict)
+    # the last growth, the rate grows by this factor (stepping.stiffening). For the
+    # stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
+    # fails (benchmarks/results/hard.md). Off (0) when not given with richardson = true,
+    # whose pair of runs must nest.
+    stiffening_limit: float = _key(
+        1.25, doc="growth of the wall-force rate that caps the next sub-step; 0: off"
+    )
+    # F_x_est, F_x_err columns; the load-step error is first order
+    # (benchmarks/results/step_accuracy.md)
+    richardson: bool = _key(
+        False, doc="run at sub-steps 2h and h and extrapolate the forces to h = 0"
+    )
+
+
+@dataclass(frozen=True)
+class Constitutive:
+    """How the plastic flow is integrated over a sub-step (material.py)."""
+
+    # "radial": backward Euler, the flow direction at the step's end, first order in the
+    # load step; "midpoint": the direction from the mean of the start and end stresses,
+    # second order along a smooth path.
+    return_map: str = _key("radial", doc='J2 return map: "radial" or "midpoint"')
 
 
 @dataclass(frozen=True)
 class Output:
     """What is written besides the curves."""
 
-    field_interval: int = 5  # write fields every n reported steps (and the last); 0 = never
-    # restart file every n reported steps (and when a run stops or is interrupted); 0 = never
-    checkpoint_interval: int = 1
+    field_interval: int = _key(
+        5, doc="write the fields every n reported steps (and the last); 0: never"
+    )
+    checkpoint_interval: int = _key(
+        1, doc="write the restart file every n reported steps (and at a stop); 0: never"
+    )
 
 
 @dataclass(frozen=True)
@@ -240,7 +299,9 @@ class Scene:
     loading: Loading = field(default_factory=Loading)
     mesh: Mesh = field(default_factory=Mesh)
     contact: Contact = field(default_factory=Contact)
-    solver: Solver = field(default_factory=Solver)
+    newton: Newton = field(default_factory=Newton)
+    stepping: Stepping = field(default_factory=Stepping)
+    constitutive: Constitutive = field(default_factory=Constitutive)
     output: Output = field(default_factory=Output)
 
     @property
@@ -292,15 +353,48 @@ class Scene:
         return zones
 
 
-_SECTIONS = {
-    "particle": Particle,
-    "material": Material,
-    "loading": Loading,
-    "mesh": Mesh,
-    "contact": Contact,
-    "solver": Solver,
-    "output": Output,
+#: The sections of a scene file, by name, in the order the resolved scene.toml writes them.
+SECTIONS: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(Scene)}
+
+#: Where each key of the former ``[solver]`` section is now (a scene giving ``[solver]``
+#: loads, with a note per key).
+MOVED_KEYS = {
+    "solver.linear_solver": "newton.linear_solver",
+    "solver.max_newton_iterations": "newton.max_iterations",
+    "solver.rtol": "newton.rtol",
+    "solver.atol": "newton.atol",
+    "solver.force_rtol": "newton.force_rtol",
+    "solver.line_search": "newton.line_search",
+    "solver.tangent": "newton.tangent",
+    "solver.petsc_options": "newton.petsc_options",
+    "solver.max_strain_increment": "stepping.max_strain_increment",
+    "solver.max_cutbacks": "stepping.max_cutbacks",
+    "solver.cutback_factor": "stepping.cutback_factor",
+    "solver.stiffening_limit": "stepping.stiffening_limit",
+    "solver.richardson": "stepping.richardson",
+    "solver.return_map": "constitutive.return_map",
 }
+
+
+@dataclass(frozen=True)
+class RemovedKey:
+    """A key whose method was measured and not adopted: ``value`` is the behaviour that
+    remains, ``decision`` the page with the measurements and how to bring it back."""
+
+    value: Any
+    decision: str
+
+
+REMOVED_KEYS = {
+    "contact.augmented_lagrangian": RemovedKey(
+        False, "docs/decisions/removed-augmented-lagrangian.md"
+    ),
+    "solver.constitutive_substeps": RemovedKey(
+        1, "docs/decisions/removed-constitutive-substeps.md"
+    ),
+}
+#: Sections that exist only as old names (their keys are in MOVED_KEYS or REMOVED_KEYS).
+OLD_SECTIONS = ("solver",)
 
 
 #: Largest integer literal accepted (a 400-digit integer would overflow float()).
@@ -417,13 +511,12 @@ def _section(name: str, cls: type, table: Any) -> Any:
 
 
 def _validate(scene: Scene) -> None:
-    p, m, ld, me, c, s, o = (
+    p, m, ld, me, c, o = (
         scene.particle,
         scene.material,
         scene.loading,
         scene.mesh,
         scene.contact,
-        scene.solver,
         scene.output,
     )
     if p.radius <= 0:
@@ -496,41 +589,36 @@ def _validate(scene: Scene) -> None:
         _fail("mesh.quadrature_degree", f"must be in [1, 12], got {me.quadrature_degree}")
     if c.penalty_factor <= 0:
         _fail("contact.penalty_factor", f"must be > 0, got {c.penalty_factor}")
-    if s.linear_solver not in ("auto", "mumps", "gamg"):
-        _fail("solver.linear_solver", f"must be 'auto', 'mumps' or 'gamg', got {s.linear_solver!r}")
-    if s.max_newton_iterations < 1:
-        _fail("solver.max_newton_iterations", f"must be >= 1, got {s.max_newton_iterations}")
-    if s.rtol <= 0 or s.atol <= 0:
-        _fail("solver.rtol" if s.rtol <= 0 else "solver.atol", "must be > 0")
-    if not 0 <= s.force_rtol < 0.01:
-        _fail("solver.force_rtol", f"must be in [0, 0.01), got {s.force_rtol}")
-    if s.tangent not in ("exact", "symmetric"):
-        _fail("solver.tangent", f"must be 'exact' or 'symmetric', got {s.tangent!r}")
-    if s.line_search not in ("bt", "basic", "l2", "cp"):
-        _fail("solver.line_search", f"must be bt, basic, l2 or cp, got {s.line_search!r}")
-    if not 0 < s.max_strain_increment <= 1:
-        _fail("solver.max_strain_increment", f"must be in (0, 1], got {s.max_strain_increment}")
-    # the sub-increments are unrolled in the UFL form: at 8, UFL's recursion overflows while
-    # compiling (degree 2); 6 compiles (about 40 s extra, once, then cached)
-    if not 1 <= s.constitutive_substeps <= MAX_CONSTITUTIVE_SUBSTEPS:
+    n, st = scene.newton, scene.stepping
+    if n.linear_solver not in ("auto", "mumps", "gamg"):
+        _fail("newton.linear_solver", f"must be 'auto', 'mumps' or 'gamg', got {n.linear_solver!r}")
+    if n.max_iterations < 1:
+        _fail("newton.max_iterations", f"must be >= 1, got {n.max_iterations}")
+    if n.rtol <= 0 or n.atol <= 0:
+        _fail("newton.rtol" if n.rtol <= 0 else "newton.atol", "must be > 0")
+    if not 0 <= n.force_rtol < 0.01:
+        _fail("newton.force_rtol", f"must be in [0, 0.01), got {n.force_rtol}")
+    if n.tangent not in ("exact", "symmetric"):
+        _fail("newton.tangent", f"must be 'exact' or 'symmetric', got {n.tangent!r}")
+    if n.line_search not in ("bt", "basic", "l2", "cp"):
+        _fail("newton.line_search", f"must be bt, basic, l2 or cp, got {n.line_search!r}")
+    if not 0 < st.max_strain_increment <= 1:
+        _fail("stepping.max_strain_increment", f"must be in (0, 1], got {st.max_strain_increment}")
+    if st.max_cutbacks < 0:
+        _fail("stepping.max_cutbacks", f"must be >= 0, got {st.max_cutbacks}")
+    if not 0.05 <= st.cutback_factor <= 0.9:
+        _fail("stepping.cutback_factor", f"must be in [0.05, 0.9], got {st.cutback_factor}")
+    if st.stiffening_limit != 0 and not st.stiffening_limit > 1:
+        _fail("stepping.stiffening_limit", f"must be 0 (off) or > 1, got {st.stiffening_limit}")
+    if st.stiffening_limit and st.richardson:
         _fail(
-            "solver.constitutive_substeps",
-            f"must be in [1, {MAX_CONSTITUTIVE_SUBSTEPS}], got {s.constitutive_substeps}",
-        )
-    if s.return_map not in ("radial", "midpoint"):
-        _fail("solver.return_map", f"must be 'radial' or 'midpoint', got {s.return_map!r}")
-    if s.return_map == "midpoint" and s.constitutive_substeps > 1:
-        _fail("solver.return_map", "'midpoint' takes constitutive_substeps = 1 (one return)")
-    if s.max_cutbacks < 0:
-        _fail("solver.max_cutbacks", f"must be >= 0, got {s.max_cutbacks}")
-    if not 0.05 <= s.cutback_factor <= 0.9:
-        _fail("solver.cutback_factor", f"must be in [0.05, 0.9], got {s.cutback_factor}")
-    if s.stiffening_limit != 0 and not s.stiffening_limit > 1:
-        _fail("solver.stiffening_limit", f"must be 0 (off) or > 1, got {s.stiffening_limit}")
-    if s.stiffening_limit and s.richardson:
-        _fail(
-            "solver.stiffening_limit",
+            "stepping.stiffening_limit",
             "must be 0 with richardson = true (the pair's sub-steps must nest exactly)",
+        )
+    if scene.constitutive.return_map not in ("radial", "midpoint"):
+        _fail(
+            "constitutive.return_map",
+            f"must be 'radial' or 'midpoint', got {scene.constitutive.return_map!r}",
         )
     if o.field_interval < 0:
         _fail("output.field_interval", f"must be >= 0, got {o.field_interval}")
@@ -577,24 +665,95 @@ def _resolve_loading(loading: Loading, given: set[str]) -> Loading:
     return ld
 
 
-def _resolve_solver(solver: Solver, given: set[str]) -> Solver:
+def _resolve_stepping(stepping: Stepping, given: set[str]) -> Stepping:
     """The keys whose default follows from others: a Richardson pair's sub-steps must nest,
     so without a stiffening_limit of its own it has the step control off (a given limit is
     refused by _validate)."""
-    if solver.richardson and "stiffening_limit" not in given:
-        return dataclasses.replace(solver, stiffening_limit=0.0)
-    return solver
+    if stepping.richardson and "stiffening_limit" not in given:
+        return dataclasses.replace(stepping, stiffening_limit=0.0)
+    return stepping
 
 
-def scene_from_dict(data: dict[str, Any]) -> Scene:
-    """Build and validate a scene from a parsed TOML document."""
+def _toml_text(value: Any) -> str:
+    """A value as a scene file writes it (true, 4, "x"), for a message."""
+    try:
+        return _toml_value(list(value) if isinstance(value, tuple) else value)
+    except TypeError:
+        return _short(value)
+
+
+def _removed(key: str, value: Any) -> str:
+    """The note for a removed key given with the behaviour that remains; any other value is
+    refused, with what to write instead and where the method went."""
+    removed = REMOVED_KEYS[key]
+    if type(value) is type(removed.value) and value == removed.value:
+        return f"{key} was removed ({_toml_text(removed.value)} is the only behaviour)"
+    raise SceneError(
+        f"{key} = {_toml_text(value)}: removed (measured, not adopted: {removed.decision}); "
+        "delete the key"
+    )
+
+
+def renamed_key(key: str, value: Any = None) -> tuple[str | None, str | None]:
+    """Where the dotted scene key ``key`` (``section.name``, or
+    ``section.petsc_options.NAME``) is now, and the note that says so (None for a key of
+    today's name). A removed key given with the behaviour that remains gives (None, note);
+    with any other ``value`` it raises SceneError, as does an unknown key of an old section."""
+    if key in REMOVED_KEYS:
+        return None, _removed(key, value)
+    head = ".".join(key.split(".")[:2])
+    if head in MOVED_KEYS:
+        return MOVED_KEYS[head] + key[len(head) :], f"{head} is now {MOVED_KEYS[head]}"
+    section = key.partition(".")[0]
+    if section in OLD_SECTIONS:
+        _fail(key, f"unknown key ([{section}] was split into [newton], [stepping], [constitutive])")
+    return key, None
+
+
+def migrate(data: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """A scene document with every key in its section of today (:data:`MOVED_KEYS`) and
+    the removed keys (:data:`REMOVED_KEYS`) left out, and one note for each such key. A key
+    given under both its old and its new name is refused."""
+    out = {
+        name: dict(table) if isinstance(table, dict) else table
+        for name, table in data.items()
+        if name not in OLD_SECTIONS
+    }
+    notes = []
+    for key in REMOVED_KEYS:
+        section, _, name = key.partition(".")
+        table = out.get(section)
+        if isinstance(table, dict) and name in table:
+            notes.append(_removed(key, table.pop(name)))
+    for old in OLD_SECTIONS:
+        if old not in data:
+            continue
+        if not isinstance(data[old], dict):
+            _fail(old, "must be a table")
+        for name, value in data[old].items():
+            key, note = renamed_key(f"{old}.{name}", value)
+            notes.append(note)
+            if key is None:
+                continue
+            section, _, new_name = key.partition(".")
+            target = out.setdefault(section, {})
+            if not isinstance(target, dict):
+                _fail(section, "must be a table")
+            if new_name in target:
+                _fail(key, f"given twice, also as {old}.{name} (its old name): give it once")
+            target[new_name] = value
+    return out, notes
+
+
+def _build(data: dict[str, Any]) -> Scene:
+    """Build and validate a scene from a document in today's sections."""
     sections = {}
     for name, table in data.items():
-        if name not in _SECTIONS:
-            _fail(name, f"unknown section (known: {', '.join(_SECTIONS)})")
-        sections[name] = _section(name, _SECTIONS[name], table)
-    if "solver" in sections:
-        sections["solver"] = _resolve_solver(sections["solver"], set(data["solver"]))
+        if name not in SECTIONS:
+            _fail(name, f"unknown section (known: {', '.join(SECTIONS)})")
+        sections[name] = _section(name, SECTIONS[name], table)
+    if "stepping" in sections:
+        sections["stepping"] = _resolve_stepping(sections["stepping"], set(data["stepping"]))
     scene = Scene(**sections)
     _validate(scene)
     if "loading" in sections:
@@ -603,48 +762,73 @@ def scene_from_dict(data: dict[str, Any]) -> Scene:
     return scene
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Read a scene file; every failure is a one-line SceneError."""
-    return scene_from_dict(read_toml(path, "scene file", SceneError))
+def scene_from_dict(data: dict[str, Any], notes: list[str] | None = None) -> Scene:
+    """Build and validate a scene from a parsed TOML document. Keys under an old name load
+    in their new place and removed keys with the behaviour that remains are left out
+    (:func:`migrate`); ``notes``, when given, gets one line for each."""
+    data, found = migrate(data)
+    if notes is not None:
+        notes.extend(found)
+    return _build(data)
 
 
-#: Keys added after runs had been recorded, whose default changed what a run does. The tool
-#: writes a run's resolved scene with every key, so a recorded scene without one of these
-#: was run with the value here (the rule before the key existed), not with the default.
-RECORDED_BEFORE = {
-    ("mesh", "patch_refinement"): False,  # the patch zone, 2026-12-18 (session 9)
-    ("solver", "cutback_factor"): 0.5,  # halving, until 2026-12-18 (session 10)
-    ("solver", "stiffening_limit"): 0.0,  # the key since 2026-12-19, on since 2026-12-22
+def load_scene(path: str | Path, notes: list[str] | None = None) -> Scene:
+    """Read a scene file; every failure is a one-line SceneError (``notes``: as
+    :func:`scene_from_dict`)."""
+    return scene_from_dict(read_toml(path, "scene file", SceneError), notes)
+
+
+#: The format of the run folders this tool writes (run.json "format"; a run.json without
+#: one is format 1). Format 1 recorded the scene with the keys of Newton, the stepping and
+#: the return map in one [solver] section, some of them under other names (MOVED_KEYS).
+RUN_FORMAT = 2
+
+#: Keys that a format-1 recorded scene may lack, each with the value its run used where
+#: today's default differs. The tool writes a run's resolved scene with every key, so a
+#: recorded scene without one of these was run with the value here.
+FORMAT_1_VALUES = {
+    "mesh.patch_refinement": False,  # no refinement of the contact patch
+    "stepping.cutback_factor": 0.5,  # halving
+    "stepping.stiffening_limit": 0.0,  # no step control by stiffening
 }
 
 
-def _as_recorded(data: dict) -> Scene:
-    for (section, key), value in RECORDED_BEFORE.items():
-        table = data.setdefault(section, {})
-        if isinstance(table, dict):
-            table.setdefault(key, value)
-    return scene_from_dict(data)
+def _as_recorded(data: dict[str, Any], run_format: int) -> Scene:
+    if type(run_format) is not int or not 1 <= run_format <= RUN_FORMAT:
+        raise SceneError(
+            f"recorded scene: run-folder format {run_format!r} is not one this tool reads "
+            f"(1 to {RUN_FORMAT})"
+        )
+    data, _ = migrate(data)  # the tool's own record: no notes
+    if run_format == 1:
+        for key, value in FORMAT_1_VALUES.items():
+            section, _, name = key.partition(".")
+            table = data.setdefault(section, {})
+            if isinstance(table, dict):
+                table.setdefault(name, value)
+    return _build(data)
 
 
-def load_recorded_scene(path: str | Path) -> Scene:
-    """A run folder's resolved scene.toml as the run made it (:data:`RECORDED_BEFORE`):
-    what a skip or resume compares against the scene asked for."""
-    return _as_recorded(read_toml(path, "scene file", SceneError))
+def load_recorded_scene(path: str | Path, run_format: int) -> Scene:
+    """A run folder's resolved scene.toml as the run made it, given the folder's format
+    (run_folder.run_format; :data:`FORMAT_1_VALUES`): what a skip or resume compares
+    against the scene asked for."""
+    return _as_recorded(read_toml(path, "scene file", SceneError), run_format)
 
 
-def recorded_scene_from_text(text: str) -> Scene:
-    """:func:`load_recorded_scene` of TOML text (a sweep.json's scene)."""
+def recorded_scene_from_text(text: str, run_format: int) -> Scene:
+    """:func:`load_recorded_scene` of TOML text (a sweep.json's or a checkpoint's scene)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"recorded scene: not valid TOML ({e})") from None
-    return _as_recorded(data)
+    return _as_recorded(data, run_format)
 
 
 def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:
     """The resolved scene as plain TOML-able data (None values are left out)."""
     out: dict[str, dict[str, Any]] = {}
-    for name in _SECTIONS:
+    for name in SECTIONS:
         section = getattr(scene, name)
         table = {}
         for f in dataclasses.fields(section):

@@ -34,7 +34,7 @@ def simulate(
     count. A SIGINT/SIGTERM (interrupt.py) ends the run at its last converged state, which
     is written like a stopped run's (status 'interrupted'); ``outcome.interrupted`` says so.
 
-    With ``solver.richardson`` the scene runs twice: at twice its sub-step (no output) and
+    With ``stepping.richardson`` the scene runs twice: at twice its sub-step (no output) and
     at its sub-step, each sub-step of the first halved exactly; every record of the second
     carries the extrapolation 2 F(h) - F(2h) (the load-step error is first order,
     benchmarks/results/step_accuracy.md) and its difference to the raw force. On one
@@ -47,7 +47,7 @@ def simulate(
     ``progress`` (a progress.RunBar, on the process that shows it; None elsewhere) follows
     each run: the fine run of a Richardson pair, and before it its coarse run when the two
     follow each other."""
-    if not scene.solver.richardson:
+    if not scene.stepping.richardson:
         return _simulate(scene, out_dir, comm, extra_options, resume=resume, progress=progress)
     if comm.size == 1:
         log.info("Richardson: the run at twice the sub-step first")

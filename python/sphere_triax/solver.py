@@ -87,11 +87,7 @@ class ParticleProblem:
         self.plastic_history: PlasticHistory | None = None
         if isinstance(self.material, J2Plasticity):
             self.plastic_history = PlasticHistory(
-                self.material,
-                self.u,
-                self.quadrature_degree,
-                scene.solver.constitutive_substeps,
-                scene.solver.return_map,
+                self.material, self.u, self.quadrature_degree, scene.constitutive.return_map
             )
             tau = self.plastic_history.kirchhoff
         else:
@@ -105,14 +101,7 @@ class ParticleProblem:
         self.u_start = self.plastic_history.u_start if self.plastic_history else None
 
         penalty = scene.contact.penalty_factor * scene.material.young / octant.pole_size
-        multiplier_space = self.V if scene.contact.augmented_lagrangian else None
-        self.walls = RigidWalls(
-            mesh, scene.wall_axes(), octant.radius, penalty, ds_curved, multiplier_space
-        )
-        #: the contact multiplier (MPa) of the augmented Lagrangian, or None: the one the
-        #: current state converged with (the update waits for the next solve)
-        self.contact_multiplier = self.walls.multiplier
-        self._contact_update_pending = False
+        self.walls = RigidWalls(mesh, scene.wall_axes(), octant.radius, penalty, ds_curved)
 
         self.residual_ufl = ufl.inner(first_piola(tau, F), ufl.grad(v)) * dx + self.walls.residual(
             self.u, v
@@ -121,7 +110,6 @@ class ParticleProblem:
         self.residual = fem.form(self.residual_ufl)
         self.jacobian = fem.form(self.jacobian_ufl)
         self.walls.compile_forces(self.u)
-        self.walls.compile_multiplier_update(self.u)
         self.measurements = ParticleMeasurements(
             self.u, self.walls, dx, ds_curved, octant.facet_tags
         )
@@ -130,7 +118,7 @@ class ParticleProblem:
         self.time = 0.0
         self._force_scale = 0.0  # N, largest wall force at the last commit (force_rtol)
         linear_solver = choose_linear_solver(
-            scene.solver.linear_solver, self.num_dofs(), scene.plastic, self.comm.size
+            scene.newton.linear_solver, self.num_dofs(), scene.plastic, self.comm.size
         )
         self.newton = NewtonSolver(
             self.u,
@@ -139,7 +127,7 @@ class ParticleProblem:
             self.bcs,
             petsc_options(scene, extra_options, linear_solver),
             linear_solver,
-            symmetric=scene.solver.tangent == "symmetric",
+            symmetric=scene.newton.tangent == "symmetric",
         )
         #: seconds spent in: residual and Jacobian assembly, SNES solves (assembly + linear
         #: solves + line search), history updates; the linear solve is snes - the assemblies
@@ -169,30 +157,19 @@ class ParticleProblem:
 
     def solve(self) -> StepResult:
         """Newton from the current displacement; on failure ``u`` holds the failed iterate
-        (the caller restores a checkpoint). With ``solver.force_rtol`` the absolute
+        (the caller restores a checkpoint). With ``newton.force_rtol`` the absolute
         tolerance is that fraction of the largest wall force at the last commit."""
-        force_rtol = self.scene.solver.force_rtol
+        force_rtol = self.scene.newton.force_rtol
         atol = None
         if force_rtol > 0:
-            atol = max(self.scene.solver.atol, force_rtol * self._force_scale)
-        if self._contact_update_pending:
-            self.walls.apply_multiplier_update()
-            self._contact_update_pending = False
+            atol = max(self.scene.newton.atol, force_rtol * self._force_scale)
         return self.newton.solve(atol)
-
-    def prepare_contact_update(self) -> None:
-        """At a converged (or restored) state: the augmented Lagrangian's next multiplier,
-        applied when the next sub-step's Newton starts (contact.py); no-op without it."""
-        if self.contact_multiplier is not None:
-            self.walls.prepare_multiplier_update()
-            self._contact_update_pending = True
 
     def commit(self) -> None:
         """Advance the history to the converged state (no-op for elastic scenes)."""
         t0 = time.perf_counter()
         if self.plastic_history is not None:
             self.plastic_history.commit()
-        self.prepare_contact_update()
         self.timings["history"] += time.perf_counter() - t0
         self.update_force_scale()
 
@@ -200,14 +177,12 @@ class ParticleProblem:
         """The load that force_rtol is relative to: the largest wall force now (N). Called
         after every commit and restore, so that a resumed run converges to the same
         tolerance as the uninterrupted one."""
-        if self.scene.solver.force_rtol > 0:
+        if self.scene.newton.force_rtol > 0:
             self._force_scale = float(np.max(np.abs(self.wall_forces())))
 
     def checkpoint(self) -> ProblemState:
         arrays = {"displacement": self.u.x.array.copy()}
         arrays.update({k: f.x.array.copy() for k, f in self.history.items()})
-        if self.contact_multiplier is not None:
-            arrays["contact_multiplier"] = self.contact_multiplier.x.array.copy()
         return ProblemState(self.time, arrays)
 
     def predict(self, current: ProblemState, previous: ProblemState | None, t: float) -> None:
@@ -223,10 +198,7 @@ class ParticleProblem:
         self.u.x.array[:] = state.arrays["displacement"]
         if self.plastic_history is not None:
             self.plastic_history.restore(state.arrays)
-        if self.contact_multiplier is not None:
-            self.contact_multiplier.x.array[:] = state.arrays["contact_multiplier"]
         self.set_time(state.time)
-        self.prepare_contact_update()
         self.update_force_scale()
 
     # -- read-outs ----------------------------------------------------------------------

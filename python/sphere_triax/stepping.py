@@ -2,15 +2,15 @@
 
 The run must land exactly on the reported strains, survive hard steps and never advance a
 failed one. Each reported interval is split into equal sub-steps no larger than
-``solver.max_strain_increment`` (so a run at half the increment refines every sub-step of
+``stepping.max_strain_increment`` (so a run at half the increment refines every sub-step of
 the other exactly, which Richardson extrapolation needs). Each attempt starts from a
 checkpoint of the whole problem state; a diverged Newton solve restores it and tries again
-at ``solver.cutback_factor`` of the sub-step (a quarter by default). After a converged
+at ``stepping.cutback_factor`` of the sub-step (a quarter by default). After a converged
 sub-step the step doubles back towards the nominal one unless Newton needed more than half
 its iterations, so one hard sub-step does not slow the rest of the run. A sub-step that
 fails at ``nominal / 2**max_cutbacks`` (the floor) has the reported interval done again at
 half the nominal sub-step (:data:`INTERVAL_RETRIES` times), then stops the run cleanly, with
-every converged step kept: no crawl. With ``solver.stiffening_limit`` (on by default) a
+every converged step kept: no crawl. With ``stepping.stiffening_limit`` (on by default) a
 converged sub-step also caps the next one by the growth of the wall-force rate beyond a
 power law, where it grew over the sub-step before too (the stage-4 onset), before Newton
 fails there.
@@ -43,7 +43,7 @@ GROWTH = 2.0  # back towards the nominal sub-step after a converged one
 #: of the larger sub-steps before it (1:1:1 at 0.12 mm with the default poles and steps of
 #: 0.01 stopped at strain 0.0725, at 0.05 mm at 0.081; the same meshes at 0.005 complete:
 #: benchmarks/results/newton.md). A run that never reaches the floor is not affected, nor
-#: one with solver.max_cutbacks = 0 (no halving at all).
+#: one with stepping.max_cutbacks = 0 (no halving at all).
 INTERVAL_RETRIES = 2
 
 
@@ -65,11 +65,11 @@ class StepRecord:
     free_surface_fraction: float
     plastic_volume_fraction: float  # volume fraction that flowed in the last sub-step
     coalesced: dict[str, bool]  # connected plastic zones, see plastic_zones.py
-    # Richardson (solver.richardson): extrapolated forces and the estimated error of
+    # Richardson (stepping.richardson): extrapolated forces and the estimated error of
     # ``force`` (force_estimate - force); None for a plain run
     force_estimate: np.ndarray | None = None
     force_error: np.ndarray | None = None
-    # the truncated-sphere model's assumptions, measured (issue 10): contact area of each
+    # the truncated-sphere model's assumptions, measured: contact area of each
     # wall (mm^2, full particle), and the free surface's best-fit radius about the centre
     # and the RMS deviation from it (mm; NaN once no free surface is left)
     contact_area: np.ndarray | None = None
@@ -100,7 +100,7 @@ class LoadingState:
     failed_iterations: int = 0  # since the last record (StepRecord.failed_iterations)
     #: (|F(t) - F(t - dt)| / dt, t - dt / 2, g) of the last converged sub-step (N/s, the
     #: wall forces as a vector; s; -): the force rate, the time it belongs to and the growth
-    #: g that :func:`stiffening` measured with it, for solver.stiffening_limit; None before
+    #: g that :func:`stiffening` measured with it, for stepping.stiffening_limit; None before
     #: the first sub-step and after a reversal
     force_rate: tuple[float, float, float] | None = None
 
@@ -213,11 +213,11 @@ def run_loading(
         problem.set_time(loading.time)
 
     t, dt, previous = loading.time, loading.dt, loading.previous
-    dt_max = coarsen * scene.solver.max_strain_increment * scene.time_scale()
-    max_cutbacks = scene.solver.max_cutbacks
-    cut = scene.solver.cutback_factor
-    hard = max(1, scene.solver.max_newton_iterations // 2)  # more: do not grow the step
-    limit = scene.solver.stiffening_limit
+    dt_max = coarsen * scene.stepping.max_strain_increment * scene.time_scale()
+    max_cutbacks = scene.stepping.max_cutbacks
+    cut = scene.stepping.cutback_factor
+    hard = max(1, scene.newton.max_iterations // 2)  # more: do not grow the step
+    limit = scene.stepping.stiffening_limit
     rate = loading.force_rate
     force_now = problem.measurements.wall_forces() if limit > 0 else None
 

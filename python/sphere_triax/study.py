@@ -24,7 +24,7 @@ Presets trade accuracy for time (see benchmarks/results/):
 
 - ``ci``: 0.12 mm elements, strain steps of 0.02 with Richardson from 0.04 (minutes on 2
   cores; the regression test)
-- ``reference``: 0.08 mm elements, strain steps of 0.005 (formerly ``medium``)
+- ``reference``: 0.08 mm elements, strain steps of 0.005
 - ``paper``: 0.08 mm elements (pole 0.02 mm, the symmetric octant for the confined runs),
   plain strain steps of 0.0025, Newton to force_rtol 1e-4 on the symmetric tangent (the
   reported Table 1; 14 min on 2 idle cores, benchmarks/results/table1_presets.md)
@@ -39,7 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
-from sphere_triax.scene import Scene, load_recorded_scene, scene_from_dict
+from sphere_triax.run_folder import recorded_scene
+from sphere_triax.scene import Scene, scene_from_dict
 
 MATERIALS = ((100.0, 0.3), (100.0, 0.4), (200.0, 0.3), (200.0, 0.4))  # (sy MPa, nu)
 LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
@@ -74,7 +75,7 @@ def final_strain(rates, yield_stress, poisson, step, radius=0.5, young=1.0e4) ->
 class Preset:
     mesh_size: float
     strain_step: float  # reported increment, also the largest sub-step
-    richardson: bool = False  # solver.richardson: the fit uses the extrapolated forces
+    richardson: bool = False  # stepping.richardson: the fit uses the extrapolated forces
     field_interval: int = 0
     uniaxial: bool = False  # also the unconfined uniaxial runs (not fitted; RMS comparison)
     pole_size: float | None = None  # mesh.pole_size; None: mesh_size (no pole refinement)
@@ -82,8 +83,8 @@ class Preset:
     # onto itself, so equal-rate walls carry equal forces (the uniaxial runs, one wall pair,
     # keep the free mesh: there the symmetric mesh only adds two refined poles)
     symmetric: bool = False
-    force_rtol: float = 0.0  # solver.force_rtol
-    tangent: str = "exact"  # solver.tangent
+    force_rtol: float = 0.0  # newton.force_rtol
+    tangent: str = "exact"  # newton.tangent
 
     def mesh(self, confined: bool = True) -> dict:
         return {
@@ -94,39 +95,49 @@ class Preset:
             "patch_refinement": False,
         }
 
-    def solver(self) -> dict:
+    def newton(self) -> dict:
+        return {"force_rtol": self.force_rtol, "tangent": self.tangent}
+
+    def stepping(self) -> dict:
         return {
             "max_strain_increment": self.strain_step,
             "richardson": self.richardson,
-            "force_rtol": self.force_rtol,
-            "tangent": self.tangent,
             # the step sequences the presets were measured with (table1_presets.md): the
             # paper preset's runs stay within 4.1-4.7 x their median cost per 0.01 without
-            # it, and with it take 3 % more Newton iterations for H 0.1 % higher (2026-12-22)
+            # the control, and with it take 3 % more Newton iterations for H 0.1 % higher
             "stiffening_limit": 0.0,
+        }
+
+    def sections(self, confined: bool = True) -> dict:
+        """The scene sections a preset sets (besides the material and the loading)."""
+        return {
+            "mesh": self.mesh(confined),
+            "newton": self.newton(),
+            "stepping": self.stepping(),
+            "output": {"field_interval": self.field_interval},
         }
 
 
 PRESETS = {
     "ci": Preset(mesh_size=0.12, strain_step=0.02, richardson=True, uniaxial=True),
-    # formerly "medium" (0.08 mm, steps 0.01); steps of 0.005 since the front (2026-12-14):
-    # max error 2.54 / 1.98 % (uniaxial / 1:1:1; 1:1:1 against the wall-averaged reference)
-    # in 9.6 / 13.0 s, against 4.44 / 3.55 % in 7.9 / 11.7 s at 0.01 (benchmarks/results/
-    # front, rerun 2026-12-19/20 on an idle machine: points study_reference, this preset's
-    # own settings, and old_preset_reference; the front checks every 0.05, so it measures
-    # the sub-step). The step is also the preset's reported increment: the runs report every
-    # 0.005 and end one such step past the model's impingement.
+    # 0.08 mm, steps of 0.005: max error 2.54 / 1.98 % (uniaxial / 1:1:1; 1:1:1 against the
+    # wall-averaged reference) in 9.6 / 13.0 s, against 4.44 / 3.55 % in 7.9 / 11.7 s at
+    # steps of 0.01 (benchmarks/results/front, timed on an idle machine: points
+    # study_reference, this preset's own settings, and old_preset_reference; the front
+    # checks every 0.05, so it measures the sub-step). The step is also the preset's
+    # reported increment: the runs report every 0.005 and end one such step past the
+    # model's impingement.
     "reference": Preset(mesh_size=0.08, strain_step=0.005, uniaxial=True),
-    # 0.08 mm (pole 0.02 mm), plain steps of 0.0025, the confined runs on the symmetric mesh
-    # (since 2026-12-18): max error 0.78 / 0.87 % (uniaxial on the free mesh / 1:1:1, against
+    # 0.08 mm (pole 0.02 mm), plain steps of 0.0025, the confined runs on the symmetric mesh:
+    # max error 0.78 / 0.87 % (uniaxial on the free mesh / 1:1:1, against
     # the wall-averaged reference) in 22 / 42 s on the front (points study_paper and
     # study_paper_sym, with this preset's Newton settings; 31 / 56 s without them:
     # h0.08_pole0.02_de0.0025 and h0.08_pole0.02_sym_de0.0025), the cheapest 1:1:1 point
     # within 1 %; within it by cancellation: the symmetric mesh's own error is about +2 % at
     # strain 0.1 (its midpoint points), the plain steps' first-order error takes it back.
-    # It replaced 0.1 mm (pole 0.025 mm) at the same steps, free mesh: 1.26 / 1.71 % in
-    # 18.5 / 57.6 s (2026-12-14 to -17), which had replaced 0.05 mm at steps of 0.01 with
-    # Richardson: 0.76 / 1.37 % in 89 / 119 s (point preset_paper).
+    # Other points measured: 0.1 mm (pole 0.025 mm) at the same steps, free mesh: 1.26 /
+    # 1.71 % in 18.5 / 57.6 s (h0.1_pole0.025_de0.0025); 0.05 mm at steps of 0.01 with
+    # Richardson: 0.76 / 1.37 % in 89 / 119 s (preset_paper).
     "paper": Preset(
         mesh_size=0.08,
         pole_size=0.02,
@@ -134,11 +145,11 @@ PRESETS = {
         uniaxial=True,
         symmetric=True,
         # Newton to 1e-4 of the wall force: -11 % of the study's run time, H moved by
-        # < 0.005 % (benchmarks/results/table1_presets.md, 2026-12-18)
+        # < 0.005 % (benchmarks/results/table1_presets.md)
         force_rtol=1e-4,
         # Newton on the tangent's symmetric part, factorised as LDL^T: 373 against 372
         # iterations, the same forces to the 0.01 % printed, -11 % wall time (1:1:1 to 0.2,
-        # benchmarks/results/newton_budget.md, 2026-12-18 session 8)
+        # benchmarks/results/newton_budget.md)
         tangent="symmetric",
     ),
 }
@@ -164,9 +175,7 @@ def study_scenes(preset: str, materials=None, loadings=None) -> dict[str, Scene]
                 {
                     "material": {"yield_stress": sy, "poisson": nu},
                     "loading": {"rates": list(rates), "final_strain": end, "steps": steps},
-                    "mesh": p.mesh(),
-                    "solver": p.solver(),
-                    "output": {"field_interval": p.field_interval},
+                    **p.sections(),
                 }
             )
     return out
@@ -200,9 +209,7 @@ def uniaxial_scenes(
                     "final_strain": steps * p.strain_step,
                     "steps": steps,
                 },
-                "mesh": p.mesh(confined=False),
-                "solver": p.solver(),
-                "output": {"field_interval": p.field_interval},
+                **p.sections(confined=False),
             }
         )
         for sy, nu in materials
@@ -222,6 +229,6 @@ def is_done(run_dir: Path, scene: Scene) -> bool:
     """A completed run of the same scene (resume after a crash runs only what is missing)."""
     try:
         status = json.loads((run_dir / "run.json").read_text())["status"]
-        return status == "completed" and load_recorded_scene(run_dir / "scene.toml") == scene
+        return status == "completed" and recorded_scene(run_dir) == scene
     except (OSError, ValueError, KeyError):
         return False

@@ -19,7 +19,7 @@ The sweep file (benchmarks/front.toml is the real one)::
     "mesh.size" = 0.05
     [[grid]]                       # every combination of its axes; "a,b" zips two keys
     "mesh.size,mesh.pole_size" = [[0.1, 0.025], [0.08, 0.02]]
-    "solver.max_strain_increment" = [0.01, 0.005]
+    "stepping.max_strain_increment" = [0.01, 0.005]
     [fit]                          # optional: H over the four Table 1 loadings (study.py)
     point = "NAME"                 # at this point's settings, into DIR/fit/ (--only fit)
     strain_step = 0.01             # reported strain increment of those runs
@@ -35,8 +35,11 @@ resumed by running the same command, and can be run in parts (``--part k/n``, ``
 With ``--results RESULTS`` each finished run's small files (:data:`KEPT`: the scene, the
 status, the cost and the curves, a few kB) are also kept in RESULTS/runs/POINT/LOADING/,
 the folder that is committed, and a run kept there counts as done: the sweep goes on from
-its committed results on another machine, or after DIR is lost (the front's run folders of
-2026-12-13 to -18 were, with the worktree that held them).
+its committed results on another machine, or after DIR is lost.
+
+A scene key under its old name (scene.MOVED_KEYS) names the same point as its new name (its
+derived name too) and gets a note; so does a removed key given with the behaviour that
+remains (scene.REMOVED_KEYS), which is left out.
 This module never imports DOLFINx outside the worker.
 """
 
@@ -64,12 +67,17 @@ from typing import Any
 
 from sphere_triax import interrupt
 from sphere_triax.files import atomic_write_text, read_toml, umask_mode
+from sphere_triax.run_folder import recorded_scene, run_format
 from sphere_triax.scene import (
+    MOVED_KEYS,
+    OLD_SECTIONS,
+    SECTIONS,
     Scene,
     SceneError,
-    load_recorded_scene,
     load_scene,
+    migrate,
     recorded_scene_from_text,
+    renamed_key,
     scene_from_dict,
     scene_to_toml,
 )
@@ -83,9 +91,9 @@ FIT_KEYS = ("point", "strain_step")
 FIT_POINT = "fit"  # the point name of the Table 1 runs (reserved)
 SWEEP_KEYS = ("strains", "model_hardness", "reference")
 LOADING_KEYS = ("rates", "walls")
-SECTIONS = tuple(f.name for f in dataclasses.fields(Scene))
 MAX_RUNS = 10_000
-#: short names of the usual axes in derived point names (h0.08_de0.005)
+#: short names of the usual axes in derived point names (h0.08_de0.005); a key under its
+#: old name (scene.MOVED_KEYS) has its new name's
 SHORT = {
     "mesh.size": "h",
     "mesh.pole_size": "pole",
@@ -93,12 +101,14 @@ SHORT = {
     "mesh.degree": "P",
     "mesh.quadrature_degree": "q",
     "mesh.symmetric": "sym",
-    "solver.max_strain_increment": "de",
-    "solver.constitutive_substeps": "sub",
-    "solver.richardson": "rich",
-    "solver.return_map": "",
-    "solver.linear_solver": "",
+    "stepping.max_strain_increment": "de",
+    "stepping.richardson": "rich",
+    "constitutive.return_map": "",
+    "newton.linear_solver": "",
     "contact.penalty_factor": "pen",
+    # removed keys (scene.REMOVED_KEYS), so that a file giving one with the behaviour that
+    # remains names its points as the runs kept under those names
+    "solver.constitutive_substeps": "sub",
     "contact.augmented_lagrangian": "al",
 }
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}\Z")
@@ -135,6 +145,8 @@ class Sweep:
     fit_point: str | None = None  # [fit] point: the Table 1 loadings at its settings
     fit_runs: tuple[SweepRun, ...] = ()
     base: dict[str, Any] = dataclasses.field(default_factory=dict)  # scene keys of every point
+    #: one line per scene key given under an old name or removed (scene.migrate), once each
+    notes: tuple[str, ...] = ()
 
     def runs_of(self, loading: str) -> list[SweepRun]:
         return [r for r in self.runs if r.loading == loading]
@@ -169,16 +181,18 @@ def _strains(path: Path, value: Any) -> tuple[float, ...]:
 
 
 def _flatten(path: Path, where: str, table: dict[str, Any]) -> dict[str, Any]:
-    """Overrides as {"section.key": value}; a nested [section] table is accepted too."""
+    """Overrides as {"section.key": value}, keys as given; a nested [section] table is
+    accepted too."""
     out: dict[str, Any] = {}
+    known = (*SECTIONS, *OLD_SECTIONS)
     for key, value in table.items():
-        if "." not in key and key in SECTIONS and isinstance(value, dict):
+        if "." not in key and key in known and isinstance(value, dict):
             items = {f"{key}.{k}": v for k, v in value.items()}
         else:
             items = {key: value}
         for k, v in items.items():
             section, dot, name = k.partition(".")
-            if not dot or not name or section not in SECTIONS:
+            if not dot or not name or section not in known:
                 _fail(
                     path,
                     f"{where}: {k}",
@@ -202,7 +216,7 @@ def point_name(overrides: dict[str, Any]) -> str:
     """A folder name from the overrides, e.g. ``h0.08_de0.005``; ``base`` for none."""
     parts = []
     for key, value in overrides.items():
-        short = SHORT.get(key, key.split(".")[-1])
+        short = SHORT.get(MOVED_KEYS.get(key, key), key.split(".")[-1])
         if isinstance(value, bool):
             parts.append(short if value else f"no{short}")
         else:
@@ -255,9 +269,30 @@ def _declared_grids(path: Path, grids: Any) -> list[tuple[str | None, dict[str, 
     return [(None, o) for i, g in enumerate(grids) for o in _grid_points(path, i, g)]
 
 
-def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
+def _renamed(path: Path, where: str, overrides: dict[str, Any], notes: list[str]):
+    """The overrides under today's key names (scene.renamed_key; a removed key given with
+    the behaviour that remains is left out); ``notes`` gets a line for each such key."""
+    out: dict[str, Any] = {}
+    given: dict[str, str] = {}
+    for key, value in overrides.items():
+        try:
+            new, note = renamed_key(key, value)
+        except SceneError as e:
+            raise SweepError(f"{path}: {where}: {e}") from None
+        if note:
+            notes.append(note)
+        if new is None:
+            continue
+        if new in out:
+            _fail(path, f"{where}: {key}", f"the same scene key as {given[new]}: give it once")
+        out[new], given[new] = value, key
+    return out
+
+
+def _points(path: Path, data: dict[str, Any], notes: list[str]) -> dict[str, dict[str, Any]]:
     """Named points: the [[point]] tables and the [[grid]] products, whichever the file
-    names first coming first."""
+    names first coming first; a derived name is made of the keys as given, the overrides
+    are under today's names (``notes``: see :func:`_renamed`)."""
     declared: list[tuple[str | None, dict[str, Any]]] = []
     for key in data:
         if key == "point":
@@ -278,7 +313,7 @@ def _points(path: Path, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
             raise SweepError(f"{path}: two points named {name!r}: give one of them a name")
         if name == FIT_POINT:
             raise SweepError(f"{path}: point name {name!r} is reserved for the [fit] runs")
-        out[name] = overrides
+        out[name] = _renamed(path, f"point {name!r}", overrides, notes)
     return out
 
 
@@ -313,7 +348,8 @@ def loading_folder(name: str) -> str:
     return name.replace(":", "-")
 
 
-def _base(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+def _base(path: Path, data: dict[str, Any], notes: list[str]) -> dict[str, Any]:
+    """The base scene's keys, in today's sections (scene.migrate: ``notes``)."""
     base = data.get("base", {})
     if isinstance(base, str):
         base_path = (path.parent / base) if not Path(base).is_absolute() else Path(base)
@@ -323,9 +359,11 @@ def _base(path: Path, data: dict[str, Any]) -> dict[str, Any]:
     if "loading" in base:
         _fail(path, "base", "has a [loading]: the sweep's [loadings] and strains set it; remove it")
     try:
+        base, found = migrate(base)
         scene_from_dict(base)
     except SceneError as e:
         raise SweepError(f"{path}: base: {e}") from None
+    notes.extend(found)
     return base
 
 
@@ -362,9 +400,10 @@ def load_sweep(path: str | Path) -> Sweep:
     reference = settings.get("reference")
     if reference is not None and not isinstance(reference, str):
         _fail(path, "sweep.reference", f"must be a point name, got {reference!r}")
-    base = _base(path, data)
+    notes: list[str] = []
+    base = _base(path, data, notes)
     loadings = _loadings(path, data.get("loadings"))
-    points = _points(path, data)
+    points = _points(path, data, notes)
     if reference is not None and reference not in points:
         _fail(path, "sweep.reference", f"no point named {reference!r}")
     if len(points) * len(loadings) > MAX_RUNS:
@@ -387,7 +426,17 @@ def load_sweep(path: str | Path) -> Sweep:
     fit = _fit_runs(path, data.get("fit"), base, points)
     fit_point = data["fit"]["point"] if fit else None
     return Sweep(
-        path, strains, loadings, points, tuple(runs), hardness, reference, fit_point, fit, base
+        path,
+        strains,
+        loadings,
+        points,
+        tuple(runs),
+        hardness,
+        reference,
+        fit_point,
+        fit,
+        base,
+        tuple(dict.fromkeys(notes)),
     )
 
 
@@ -464,11 +513,11 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
         status = json.loads((folder / "run.json").read_text())["status"]
         cost = json.loads((folder / COST).read_text())
         # Compared as parsed scenes, not as text: a key added later with a default that
-        # keeps the old behaviour must not invalidate the finished runs (and one whose
-        # default changed it is read as the run made it: scene.RECORDED_BEFORE).
-        if load_recorded_scene(folder / "scene.toml") != run.scene:
+        # keeps the old behaviour must not invalidate the finished runs, nor old names (a
+        # key whose default changed is read as the run made it: scene.FORMAT_1_VALUES).
+        if recorded_scene(folder) != run.scene:
             return None
-        if recorded_scene_from_text(cost["scene"]) != run.scene:
+        if recorded_scene_from_text(cost["scene"], run_format(folder)) != run.scene:
             return None
         if cost.get("status") != status:
             return None
@@ -584,7 +633,7 @@ def run_child(cmd: list[str], log) -> int:
 
 def warm_up_scene(scene: Scene) -> Scene:
     """A tiny scene with the forms of ``scene`` (degree, quadrature degree, walls, material
-    law, constitutive sub-steps; the numbers are Constants and do not change the code).
+    law, return map; the numbers are Constants and do not change the code).
     Run before the first run of its kind, it fills the form cache, so that no timed run
     pays the JIT compilation (a minute or more the first time)."""
     m, radius = scene.material, scene.particle.radius
@@ -605,10 +654,8 @@ def warm_up_scene(scene: Scene) -> Scene:
                 "degree": scene.mesh.degree,
                 "quadrature_degree": scene.mesh.resolved_quadrature_degree(),
             },
-            "solver": {
-                "max_strain_increment": 0.002,
-                "constitutive_substeps": scene.solver.constitutive_substeps,
-            },
+            "stepping": {"max_strain_increment": 0.002},
+            "constitutive": {"return_map": scene.constitutive.return_map},
             "output": {"field_interval": 0},
         }
     )

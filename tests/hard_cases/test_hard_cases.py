@@ -15,7 +15,7 @@ import pytest
 from dolfinx import fem
 from mpi4py import MPI
 
-from conftest import VENV_BIN, NewtonFailsWhen, mpirun, on_every_rank
+from conftest import VENV_BIN, NewtonFailsWhen, mpirun, numerics, on_every_rank
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
@@ -26,13 +26,14 @@ pytestmark = pytest.mark.hard_cases
 SY, NU = 100.0, 0.3
 
 
-def scene(material=None, mesh=None, solver=None, **loading):
+def scene(material=None, mesh=None, numeric=None, **loading):
+    """The hard cases' scene; ``numeric``: keys of conftest.numerics by name."""
     return scene_from_dict(
         {
             "material": {"yield_stress": SY, "poisson": NU, **(material or {})},
             "loading": loading,
             "mesh": {"size": 0.12, "pole_size": 0.12, **(mesh or {})},
-            "solver": solver or {},
+            **numerics(**(numeric or {})),
         }
     )
 
@@ -83,7 +84,7 @@ def assert_within_budget(case, outcome, problem):
     failed = sum(r.failed_iterations for r in outcome.records)
     limits = [int(np.ceil(1.25 * n)) for n in BUDGETS[case]]
     if BUDGETS[case][2] > 0:
-        limits[2] += problem.scene.solver.max_newton_iterations
+        limits[2] += problem.scene.newton.max_iterations
     cost = (its, substeps, failed)
     assert all(c <= m for c, m in zip(cost, limits, strict=True)), (case, cost, BUDGETS[case])
     assert on_every_rank(np.all(np.isfinite(problem.u.x.array)))
@@ -97,7 +98,7 @@ PLAIN_STEPS = {"stiffening_limit": 0.0}  # the sub-steps as the budgets were mea
 def deep_triaxial_nu04():
     """Without the step control by stiffening (on by default since 2026-12-22), so that
     Newton fails at the stage-4 onset and the cut-backs must recover (case 13 has it on)."""
-    return simulate(scene(material={"poisson": 0.4}, solver=PLAIN_STEPS, **DEEP_1_1_1))
+    return simulate(scene(material={"poisson": 0.4}, numeric=PLAIN_STEPS, **DEEP_1_1_1))
 
 
 def test_case01_deep_stage4_nu04(deep_triaxial_nu04):
@@ -150,7 +151,7 @@ def test_case03_high_yield_stress_transition():
 def test_case04_single_step_to_strain_01():
     """One requested step to strain 0.1. Newton alone would take it in one go (19
     iterations) and be 13 % off the incremental answer: plasticity needs small increments,
-    so sub-steps are capped at solver.max_strain_increment = 0.01. With Newton capped at 6
+    so sub-steps are capped at stepping.max_strain_increment = 0.01. With Newton capped at 6
     iterations the first sub-step (10 iterations from rest) fails: cutback and regrowth
     must recover. Stable: completes with cutbacks, finite, and the force matches the
     10-step run within 2 % (sub-steps of 0.005-0.01 instead of 0.01: the step-size effect
@@ -162,7 +163,7 @@ def test_case04_single_step_to_strain_01():
             "material": {"yield_stress": SY, "poisson": NU},
             "loading": {**uni, "output_strains": [0.1]},
             "mesh": {"size": 0.12, "pole_size": 0.12},
-            "solver": {"max_newton_iterations": 6},
+            "newton": {"max_iterations": 6},
         }
     )
     single, p1 = simulate(one)
@@ -330,7 +331,7 @@ def case12_reference():
             "material": {"yield_stress": SY, "poisson": NU},
             "loading": CASE12,
             "mesh": {"size": 0.12, **CASE12_MESH},
-            "solver": {"max_strain_increment": 0.005},
+            "stepping": {"max_strain_increment": 0.005},
         }
     )
     outcome, _ = simulate(fine)
@@ -354,7 +355,7 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(case12_reference):
     on the platform. Converged to atol alone (force_rtol = 0), as when the barrier was
     found: at the default force_rtol of 1e-4 of the ~10 N wall force, the cycling at
     1e-3 N counts as converged."""
-    coarse = scene(mesh=CASE12_MESH, solver={"force_rtol": 0.0}, **CASE12)
+    coarse = scene(mesh=CASE12_MESH, numeric={"force_rtol": 0.0}, **CASE12)
     outcome, problem = simulate(coarse)
     assert outcome.completed, outcome.message
     assert_within_budget("case12", outcome, problem)
@@ -393,7 +394,7 @@ def test_case12b_interval_retry_restores_the_interval_start(caplog, monkeypatch)
     monkeypatch.undo()
     plain, _ = simulate(scene(mesh=CASE12_MESH, **{**loading, "final_strain": 0.05, "steps": 2}))
     assert np.allclose(outcome.records[2].force, plain.records[2].force, rtol=1e-9)
-    half = scene(mesh=CASE12_MESH, solver={"max_strain_increment": 0.025 / 6}, **loading)
+    half = scene(mesh=CASE12_MESH, numeric={"max_strain_increment": 0.025 / 6}, **loading)
     reference, _ = simulate(half)
     expected = reference.records[-1].force
     assert np.allclose(outcome.records[-1].force, expected, rtol=5e-3), (
@@ -409,7 +410,7 @@ def interval_costs(outcome):
 
 def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu04):
     """Case 1's scene (to stage 4, reported every 0.02) with the default
-    solver.stiffening_limit = 1.25. Without it the stage-4 onset (0.18-0.20: the force
+    stepping.stiffening_limit = 1.25. Without it the stage-4 onset (0.18-0.20: the force
     triples) takes a failed attempt of the full 25 iterations and 5.2 times the median
     interval's iterations (the fixture's run, asserted below so that this test shows what
     the control changes); with it, no sub-step fails, no interval costs more than 5 times
@@ -426,7 +427,7 @@ def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu
     assert sum(r.failed_iterations for r in plain.records) > 0
     assert costs.max() > 5 * np.median(costs)
     outcome, problem = simulate(scene(material={"poisson": 0.4}, **DEEP_1_1_1))
-    assert problem.scene.solver.stiffening_limit == 1.25
+    assert problem.scene.stepping.stiffening_limit == 1.25
     assert outcome.completed, outcome.message
     assert_within_budget("case13", outcome, problem)
     costs = interval_costs(outcome)
@@ -435,7 +436,7 @@ def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu
     fine, _ = simulate(
         scene(
             material={"poisson": 0.4},
-            solver={"max_strain_increment": 0.0025, **PLAIN_STEPS},
+            numeric={"max_strain_increment": 0.0025, **PLAIN_STEPS},
             **DEEP_1_1_1,
         )
     )

@@ -68,7 +68,7 @@ class Curves:
     @property
     def F(self) -> np.ndarray:
         """The best forces the run has: the Richardson estimates F_*_est where the run
-        wrote them (solver.richardson), else the raw F_*."""
+        wrote them (stepping.richardson), else the raw F_*."""
         est = ("F_x_est", "F_y_est", "F_z_est")
         keys = est if all(k in self.columns for k in est) else ("F_x", "F_y", "F_z")
         return np.column_stack([self.columns[k] for k in keys])
