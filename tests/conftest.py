@@ -26,7 +26,7 @@ from mpi4py import MPI  # noqa: E402
 
 from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
 from sphere_triax.files import read_toml  # noqa: E402
-from sphere_triax.scene import SECTIONS, Scene, SceneError, scene_from_dict  # noqa: E402
+from sphere_triax.scene import SECTION_TYPES, Scene, SceneError, scene_from_dict  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -44,7 +44,7 @@ def numerics(**keys) -> dict[str, dict]:
     (``max_strain_increment=0.01, tangent="symmetric"``), sorted into their sections."""
     out: dict[str, dict] = {}
     for key, value in keys.items():
-        section = next((s for s in NUMERICS if key in SECTIONS[s].__dataclass_fields__), None)
+        section = next((s for s in NUMERICS if key in SECTION_TYPES[s].__dataclass_fields__), None)
         if section is None:
             raise TypeError(f"{key} is not a key of [{'], ['.join(NUMERICS)}]")
         out.setdefault(section, {})[key] = value
@@ -149,7 +149,7 @@ class NewtonFailsWhen:
     for every sub-step ``fails(strain_from, strain_to, retried)`` picks (strains of the
     load path; ``retried``: the run has gone back to a state below its furthest converged
     strain, i.e. an interval retry, stepping.INTERVAL_RETRIES). Such a failure counts the
-    scene's max_newton_iterations, as a Newton stopped at its cap does. Every other
+    scene's newton.max_iterations, as a Newton stopped at its cap does. Every other
     sub-step runs the real Newton.
 
     A failure picked by a rule is the same on every platform: the tests of the stepping's

@@ -16,6 +16,7 @@ from sphere_triax.run_folder import recorded_scene
 from sphere_triax.scene import (
     MOVED_KEYS,
     RUN_FORMAT,
+    SECTION_TYPES,
     SECTIONS,
     Scene,
     SceneError,
@@ -237,9 +238,11 @@ def test_the_stiffening_control_is_on_unless_richardson(tmp_path, stepping, limi
 def test_every_field_has_a_one_line_doc():
     """The key reference is generated from the fields' metadata: each has a one-line doc,
     and a unit only where it has one (a string)."""
-    assert list(SECTIONS) == [f.name for f in dataclasses.fields(Scene)]
-    for name, cls in SECTIONS.items():
-        for f in dataclasses.fields(cls):
+    assert isinstance(SECTIONS, tuple)
+    assert SECTIONS == tuple(f.name for f in dataclasses.fields(Scene))
+    assert list(SECTION_TYPES) == list(SECTIONS)
+    for name in SECTIONS:
+        for f in dataclasses.fields(SECTION_TYPES[name]):
             doc = f.metadata.get("doc")
             assert isinstance(doc, str) and doc and "\n" not in doc, f"{name}.{f.name}"
             assert len(doc) <= 90, f"{name}.{f.name}: {len(doc)} characters"
@@ -388,3 +391,40 @@ def test_a_recorded_scene_of_the_old_tool_equals_the_scene_of_the_new_names(tmp_
         }
     )  # fmt: skip
     assert recorded == asked
+
+
+def test_key_reference_lists_every_key_once():
+    """key_reference: one Markdown row per scene key, from the metadata."""
+    from sphere_triax.scene import key_reference  # noqa: PLC0415
+
+    rows = key_reference()[2:]
+    keys = [tuple(c.strip() for c in row.split("|")[1:3]) for row in rows]
+    assert keys == [
+        (name, f.name) for name in SECTIONS for f in dataclasses.fields(SECTION_TYPES[name])
+    ]
+    assert "| stepping | cutback_factor | 0.25 |  |" in "\n".join(rows)
+    assert "| newton | atol | 1e-06 | N |" in "\n".join(rows)
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own process")
+def test_check_prints_one_note_per_old_key_and_refuses_a_removed_one(tmp_path):
+    """`sphere-triax check` of a scene in the old layout: one stderr line per renamed or
+    dropped key, the resolved scene in the new sections; a removed key with another value
+    than the behaviour that remains: exit 2 and one line."""
+    old = tmp_path / "old.toml"
+    old.write_text(OLD_SOLVER)
+    cmd = [sys.executable, "-m", "sphere_triax.cli", "check"]
+    proc = subprocess.run([*cmd, str(old)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    notes: list[str] = []
+    scene_from_dict(tomllib.loads(OLD_SOLVER), notes)
+    assert proc.stderr.splitlines() == [f"sphere-triax: note: {n}" for n in notes]
+    assert len(notes) == len(MOVED_KEYS) + 2
+    assert "[solver]" not in proc.stdout and "[newton]" in proc.stdout
+    refused = tmp_path / "refused.toml"
+    refused.write_text("[solver]\nconstitutive_substeps = 4\n")
+    proc = subprocess.run([*cmd, str(refused)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert len(proc.stderr.splitlines()) == 1, proc.stderr
+    assert "solver.constitutive_substeps = 4: removed" in proc.stderr
+    assert "delete the key" in proc.stderr

@@ -57,6 +57,7 @@ from sphere_triax.run_folder import (
     recorded_scene,
 )
 from sphere_triax.scene import (
+    SECTION_TYPES,
     SECTIONS,
     Scene,
     SceneError,
@@ -132,7 +133,7 @@ def _field_type(where: str, key: str) -> str:
         )
     if len(parts) < 2:
         raise BatchError(f"{where}: give a dotted scene key such as {parts[0]}.KEY")
-    fields = {f.name: f for f in dataclasses.fields(SECTIONS[parts[0]])}
+    fields = {f.name: f for f in dataclasses.fields(SECTION_TYPES[parts[0]])}
     if parts[1] not in fields:
         raise BatchError(
             f"{where}: {parts[1]!r} is not a key of [{parts[0]}] (known: {', '.join(fields)})"

@@ -8,10 +8,10 @@ turns that into exit status 2 without a traceback.
 The sections (:data:`SECTIONS`): particle, material, loading, mesh, contact, newton (Newton
 and its linear solver), stepping (the sub-steps of the load and what a failed one does),
 constitutive (the integration of the plastic flow), output. Each field carries a one-line
-``doc`` (and a ``unit``) in its metadata, from which the key reference is generated. A key
-under its old name (:data:`MOVED_KEYS`: the former ``[solver]`` section) loads in its new
-place, and a removed key (:data:`REMOVED_KEYS`) with the behaviour that remains is left
-out, each with a note; a removed key with any other value is refused.
+``doc`` (and a ``unit``) in its metadata, from which :func:`key_reference` writes the key
+reference. A key under its old name (:data:`MOVED_KEYS`: the old ``[solver]`` section)
+loads in its new place, and a removed key (:data:`REMOVED_KEYS`) with the behaviour that
+remains is left out, each with a note; a removed key with any other value is refused.
 
 Units: mm, N, MPa, s (so stresses and moduli in MPa = N/mm^2, rates in mm/s).
 """
@@ -353,10 +353,12 @@ class Scene:
         return zones
 
 
-#: The sections of a scene file, by name, in the order the resolved scene.toml writes them.
-SECTIONS: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(Scene)}
+#: The sections of a scene file, in the order the resolved scene.toml writes them.
+SECTIONS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Scene))
+#: The dataclass of each section, by name.
+SECTION_TYPES: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(Scene)}
 
-#: Where each key of the former ``[solver]`` section is now (a scene giving ``[solver]``
+#: Where each key of the old ``[solver]`` section is now (a scene giving ``[solver]``
 #: loads, with a note per key).
 MOVED_KEYS = {
     "solver.linear_solver": "newton.linear_solver",
@@ -751,7 +753,7 @@ def _build(data: dict[str, Any]) -> Scene:
     for name, table in data.items():
         if name not in SECTIONS:
             _fail(name, f"unknown section (known: {', '.join(SECTIONS)})")
-        sections[name] = _section(name, SECTIONS[name], table)
+        sections[name] = _section(name, SECTION_TYPES[name], table)
     if "stepping" in sections:
         sections["stepping"] = _resolve_stepping(sections["stepping"], set(data["stepping"]))
     scene = Scene(**sections)
@@ -823,6 +825,21 @@ def recorded_scene_from_text(text: str, run_format: int) -> Scene:
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"recorded scene: not valid TOML ({e})") from None
     return _as_recorded(data, run_format)
+
+
+def key_reference() -> list[str]:
+    """The scene keys as Markdown table rows (section, key, default, unit, description),
+    from the fields' metadata, in the order the resolved scene.toml writes them."""
+    rows = ["| section | key | default | unit | description |", "|---|---|---|---|---|"]
+    for name in SECTIONS:
+        for f in dataclasses.fields(SECTION_TYPES[name]):
+            if f.default is not dataclasses.MISSING:
+                default = "" if f.default is None else _toml_text(f.default)
+            else:
+                default = _toml_text(f.default_factory()) if f.default_factory() else ""
+            unit = f.metadata.get("unit", "")
+            rows.append(f"| {name} | {f.name} | {default} | {unit} | {f.metadata['doc']} |")
+    return rows
 
 
 def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:
