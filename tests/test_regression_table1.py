@@ -31,7 +31,7 @@ pytestmark = pytest.mark.mpi
 #     (200, 0.3): 1.51 % + 0.05 % = 1.57 % -> 2.0 %
 #     (200, 0.4): 0.64 % + 0.74 % = 1.38 % -> 1.5 %
 # The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13), +1.30, +2.31, +1.46,
-# +1.38 % since solver.cutback_factor = 0.25 (2026-12-18). With the 0.1 mm free
+# +1.38 % since stepping.cutback_factor = 0.25 (2026-12-18). With the 0.1 mm free
 # paper preset (2026-12-14) the rule gave the same 2.0, 2.5, 2.0, 1.5 %; with the one before
 # (0.05 mm, steps 0.01, Richardson) 2.0, 2.5, 2.5, 1.5 %; before Richardson in both presets,
 # 4.0, 4.5, 2.5, 4.5 %.

@@ -522,7 +522,7 @@ def _wall_forces(outcome) -> np.ndarray:
 def test_a_run_with_the_stiffening_control_resumes_on_its_uninterrupted_curve(
     shared_tmp, signal_after, monkeypatch
 ):
-    """solver.stiffening_limit sizes the next sub-step from the force rate of the last
+    """stepping.stiffening_limit sizes the next sub-step from the force rate of the last
     two converged sub-steps (stepping.py); the checkpoint keeps that rate. Uniaxial from
     contact, limited to 1.1, with the wall force read as F exp(F / 5 N) (a stiffening the
     control acts on, where the plain uniaxial curve, F ~ strain^1.5 then ~ strain, is one

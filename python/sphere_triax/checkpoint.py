@@ -45,7 +45,7 @@ from sphere_triax.stepping import LoadingState, StepRecord
 
 #: The LoadingState counters stored as attributes (the rest is handled one by one).
 _COUNTERS = ("step", "newton_iterations", "substeps", "cutbacks", "failed_iterations")
-#: counters added later: a checkpoint written before one existed resumes with this value
+#: counters a checkpoint may lack: it resumes with this value
 _COUNTER_DEFAULTS = {"failed_iterations": 0}
 _ARRAYS = ("displacement", "force", "force_estimate", "force_error", "contact_area")
 

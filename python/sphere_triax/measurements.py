@@ -4,8 +4,8 @@ penetrations, volume, the free surface and the contact areas.
 The integrals are compiled functionals of the displacement, built once and assembled on
 demand; the largest penetration is a maximum over the surface nodes. Global values by
 ``allreduce``, so every rank gets the same number. The contact
-areas and the free surface's radius measure the truncated-sphere model's assumptions
-(issue 10).
+areas and the free surface's radius measure the truncated-sphere model's
+assumptions.
 
 Units: mm, N, MPa, s; forces and areas of the full particle (the octant's times
 OCTANT_TO_PARTICLE_FORCE).

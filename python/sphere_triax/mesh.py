@@ -93,7 +93,7 @@ def _pole_refinement(radius: float, scene: Scene, axes: tuple[int, ...], zone_ax
         gmsh.option.setNumber("Mesh.MeshSizeMin", spec.size)
         return
     # the pole zone (zones[a][0], the same for every wall): one field over all the poles,
-    # as before the patch zone, so that the meshes without it stay the same
+    # so that a mesh without the patch zone is the pole zone's alone
     points = [t for a in axes for t in _pole_points(radius, a)]
     size_min, d0, d1 = zones[axes[0]][0]
     fields = [_threshold(points, size_min, spec.size, d0, d1)]
@@ -283,8 +283,8 @@ def build_octant(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> OctantMesh:
 
 def _build_octant(scene: Scene, comm: MPI.Comm) -> OctantMesh:
     radius = scene.particle.radius
-    # A fresh gmsh session per mesh: options such as Mesh.MeshSizeMin persist in a session
-    # and would make one scene's mesh depend on the scenes meshed before it.
+    # gmsh initialised afresh per mesh: options such as Mesh.MeshSizeMin persist until
+    # gmsh.finalize and would make one scene's mesh depend on the scenes meshed before it.
     if gmsh.isInitialized():
         gmsh.finalize()
     gmsh.initialize(interruptible=False)

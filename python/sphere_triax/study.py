@@ -91,7 +91,7 @@ class Preset:
             "size": self.mesh_size,
             "pole_size": self.pole_size or self.mesh_size,
             "symmetric": self.symmetric and confined,
-            # the meshes the presets were measured on (the front), before the patch zone
+            # the meshes the presets were measured on (the front): without the patch zone
             "patch_refinement": False,
         }
 

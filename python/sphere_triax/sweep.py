@@ -612,8 +612,9 @@ class SweepProgress:
 def run_child(cmd: list[str], log) -> int:
     """Run one worker (or its mpirun) and return its exit status. Under
     interrupt.handling(), a signal to the sweep is passed on to it as SIGTERM, and the
-    sweep waits for it: a run never outlives the sweep that started it. The child has a
-    session of its own, so a terminal's Ctrl-C reaches it only through here, once."""
+    sweep waits for it: a run never outlives the sweep that started it. The child runs
+    detached from the terminal (setsid), so a terminal's Ctrl-C reaches it only through
+    here, once."""
     proc = subprocess.Popen(
         cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True
     )

@@ -53,7 +53,7 @@ def arrays(outcome):
 #: case01 fails 52 iterations' worth); a case may cost 25 % more, so that a Newton or
 #: step-control change costing a quarter more turns it red. case07: penalty x0.01 / x100.
 #: Where a case has failed attempts, they may also exceed that by one attempt (the
-#: scene's max_newton_iterations): failed iterations come in attempts of up to that many,
+#: scene's newton.max_iterations): failed iterations come in attempts of up to that many,
 #: and a sub-step at the edge of converging within the cap converges on one platform and
 #: fails on another (DOLFINx 0.9 in the container, 2026-12-20: case01 failed 50
 #: iterations, two attempts, against 25; case04 12, two attempts of 6, against 6; their

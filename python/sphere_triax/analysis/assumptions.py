@@ -1,4 +1,4 @@
-"""The truncated-sphere model's assumptions, measured on the FEM runs (issue 10).
+"""The truncated-sphere model's assumptions, measured on the FEM runs.
 
 The model (truncated_sphere.py) assumes that each contact is a flat disc of area
 S_i = pi (R^2 - r_i^2) carrying the pressure H, that the free surface is a sphere of radius
@@ -39,7 +39,7 @@ __all__ = [
     "plot_assumptions",
 ]
 
-#: Curves columns the comparison needs (runs made before they existed lack them).
+#: Curves columns the comparison needs (a run's curves may lack them).
 COLUMNS = ("A_x", "A_y", "A_z", "free_radius", "free_radius_spread", "volume_ratio")
 
 

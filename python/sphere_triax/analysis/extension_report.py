@@ -1,5 +1,5 @@
-"""The extended law against the FEM, per loading and per stage, beside the constant-H law
-(issue 10, item 2).  Units: mm, N, MPa.
+"""The extended law against the FEM, per loading and per stage, beside the constant-H law.
+Units: mm, N, MPa.
 
 Per material: the void amplitude A, the void pressure scale b and the deviator's gamma
 fitted at the Table 1 H on the points past the model's impingement
@@ -16,7 +16,7 @@ over the steps past impingement and over each stage of stages.json (1 elastic, 2
 plastic, 3 coalesced, 4 elastic volume reduction).  Where the curves have volume_ratio, the
 extended law's J = V/V0 is listed beside the FEM's past impingement.
 
-Target (issue 10): relative force error <= 5 % at every strain past impingement for the four
+Target: relative force error <= 5 % at every strain past impingement for the four
 Table 1 loadings of sy 100, nu 0.3.
 """
 

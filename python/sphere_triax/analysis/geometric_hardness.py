@@ -1,4 +1,4 @@
-r"""A hardness that follows the contact geometry (issue 10, item 3; beyond the paper).
+r"""A hardness that follows the contact geometry (beyond the paper).
 
 The constant-H law misses two trends the FEM shows (analysis/assumptions.py and the
 residuals F_FEM / F_model): small contacts are harder than large ones (the ratio falls

@@ -60,13 +60,13 @@ ends on the bulk asymptote of the box.
    fills, so s builds up from 0 at the onset with the box's fill-weighted strain at a
    stiffness gamma G: gamma is the law's third parameter, fitted with A and b.
 
-Measured (benchmarks/results/stage4.md, 2026-12-14; runs stage4_h08: 0.08 mm, steps 0.01,
+Measured (benchmarks/results/stage4.md; runs stage4_h08: 0.08 mm, steps 0.01,
 sy 100, nu 0.3; H = 184.77 MPa fitted before impingement): A = 0.6593, b = 0.3323,
 gamma = 0.2458; largest relative force error past the model's impingement 5.36 / 4.75 /
 2.20 / 2.30 % (1:0.5:0.5 / 1:1:0.25 / 1:1:0.5 / 1:1:1), RMS 1.87 % over 84 points; each
-loading predicted from a fit on the other three: 6.52 / 7.24 / 2.89 / 2.81 %.  The former law
-(a void closing from the impingement state, one scale beta H) gave 10.71 / 7.05 / 3.04 /
-13.93 %, RMS 3.95 %.  **The 5 % target is still missed**: by 0.36 points on 1:0.5:0.5 with
+loading predicted from a fit on the other three: 6.52 / 7.24 / 2.89 / 2.81 %.  A void closing
+from the impingement state with one scale beta H gives 10.71 / 7.05 / 3.04 /
+13.93 %, RMS 3.95 %.  **The 5 % target is missed**: by 0.36 points on 1:0.5:0.5 with
 all four loadings fitted, and on 1:0.5:0.5 and 1:1:0.25 (by 1.5 and 2.2 points) when the
 loading is left out of the fit.
 

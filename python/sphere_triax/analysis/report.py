@@ -336,7 +336,7 @@ def _shown_definitions(closest: str | None) -> list[RmsDefinition]:
 
 
 def rms_markdown(result: Table1Result) -> list[str]:
-    """The RMS question (issue 10, item 4): candidate definitions beside the paper's RMS."""
+    """The RMS question: candidate definitions beside the paper's RMS."""
     cmp = compare_with_paper(result.materials)
     by_key: dict[str, list[dict]] = {}
     for row in cmp["rows"]:
@@ -429,7 +429,7 @@ def _stat_cells(st: dict) -> str:
 
 
 def geometric_markdown(result: Table1Result) -> list[str]:
-    """The hardness from the contact geometry (issue 10, item 3) beside the constant H."""
+    """The hardness from the contact geometry beside the constant H."""
     lines = [
         "## Hardness from the contact geometry",
         "",
@@ -462,7 +462,7 @@ def geometric_markdown(result: Table1Result) -> list[str]:
 
 
 def assumptions_section(result: Table1Result) -> list[str]:
-    """The model's assumptions against the FEM (issue 10, item 1), and what H therefore is."""
+    """The model's assumptions against the FEM, and what H therefore is."""
     lines = [
         "## The model's assumptions, measured",
         "",
@@ -494,7 +494,7 @@ def fmt_pct(v: float | None) -> str:
 
 
 def extension_markdown(result: Table1Result) -> list[str]:
-    """The law past impingement (issue 10, item 2): per loading and per stage."""
+    """The law past impingement: per loading and per stage."""
     lines = [
         "## Past impingement: the extended law",
         "",

@@ -1,4 +1,4 @@
-"""Which RMS did the paper report?  Candidate definitions side by side (issue 10, item 4).
+"""Which RMS did the paper report?  Candidate definitions side by side.
 
 Units: N.  All at the fitted hardness of Table 1 (one H per material; the point set of a
 definition does not refit H).  A definition is one choice on each of four axes:
