@@ -77,7 +77,7 @@ def main(path, mode):
         use_bounds()
         options = {"snes_type": mode}
         scene = dataclasses.replace(
-            scene, solver=dataclasses.replace(scene.solver, petsc_options=options)
+            scene, newton=dataclasses.replace(scene.newton, petsc_options=options)
         )
     t0 = time.perf_counter()
     outcome, problem = simulate(scene)

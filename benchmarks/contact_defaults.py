@@ -50,7 +50,7 @@ def scene(size: float, penalty: float = 100.0):
             "mesh": {"size": size, "degree": 2},
             "contact": {"penalty_factor": penalty},
             # halving, as the recorded results (the penalty x10 / x100 runs cut back)
-            "solver": {
+            "stepping": {
                 "max_strain_increment": 0.005,
                 "cutback_factor": 0.5,
                 "stiffening_limit": 0.0,

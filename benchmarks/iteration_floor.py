@@ -53,12 +53,8 @@ def make_scene(size: float, plastic: bool, solver: str, force_rtol: float = 0.0)
             "material": material,
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 6},
             "mesh": {"size": size, "pole_size": size / 4, "degree": 2, "patch_refinement": False},
-            "solver": {
-                "max_strain_increment": 0.01,
-                "linear_solver": solver,
-                "force_rtol": force_rtol,
-                "stiffening_limit": 0.0,
-            },
+            "newton": {"linear_solver": solver, "force_rtol": force_rtol},
+            "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 0.0},
             "output": {"field_interval": 0},
         }
     )
@@ -279,7 +275,7 @@ def main() -> None:
     ap.add_argument("--sizes", type=float, nargs="+", default=[0.05])
     ap.add_argument("--solvers", nargs="+", default=["mumps"], choices=["mumps", "gamg"])
     ap.add_argument("--out", type=Path, default=None, help="append the table to this file")
-    ap.add_argument("--force-rtol", type=float, default=0.0, help="solver.force_rtol")
+    ap.add_argument("--force-rtol", type=float, default=0.0, help="newton.force_rtol")
     args = ap.parse_args()
     from petsc4py import PETSc  # after sphere_triax.compat (dolfinx_solver first)
 

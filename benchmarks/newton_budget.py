@@ -1,9 +1,9 @@
-"""Newton iterations at fixed accuracy (issue 8, item 2): 1:1:1 (sy 100, nu 0.3) to strain
-0.2, with Newton's convergence stated relative to the load (``solver.force_rtol``).
+"""Newton iterations at fixed accuracy: 1:1:1 (sy 100, nu 0.3) to strain 0.2, with
+Newton's convergence stated relative to the load (``newton.force_rtol``).
 
     .venv/bin/python benchmarks/newton_budget.py SIZE POLE STEP [--symmetric] \
         [--force-rtol 0 1e-4 ...] [--tangent exact symmetric] [--return-map radial midpoint] \
-        [--penalty 10 30 100 ...] [--contact penalty augmented] \
+        [--penalty 10 30 100 ...] \
         [--out benchmarks/results/newton_budget.md]
     .venv/bin/python benchmarks/newton_budget.py --coarse [--force-rtol 0 1e-5 1e-4 3e-4]
 
@@ -52,7 +52,7 @@ def reference() -> np.ndarray:
 
 
 def scene(size, pole, step, symmetric, force_rtol, final=FINAL, tangent="exact", rmap="radial",
-          penalty=100.0, contact="penalty"):  # fmt: skip
+          penalty=100.0):  # fmt: skip
     return scene_from_dict(
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
@@ -60,23 +60,23 @@ def scene(size, pole, step, symmetric, force_rtol, final=FINAL, tangent="exact",
                         "output_strains": [s for s in CHECK if s < final] + [final]},
             "mesh": {"size": size, "pole_size": pole, "symmetric": symmetric,
                      "patch_refinement": False},
+            "newton": {"force_rtol": force_rtol, "linear_solver": "mumps", "tangent": tangent},
             # cutback_factor 0.5: halving, as the recorded results were measured
-            "solver": {"max_strain_increment": step, "force_rtol": force_rtol,
-                       "linear_solver": "mumps", "tangent": tangent, "cutback_factor": 0.5,
-                       "return_map": rmap, "stiffening_limit": 0.0},
-            "contact": {"penalty_factor": penalty,
-                        "augmented_lagrangian": contact == "augmented"},
+            "stepping": {"max_strain_increment": step, "cutback_factor": 0.5,
+                         "stiffening_limit": 0.0},
+            "constitutive": {"return_map": rmap},
+            "contact": {"penalty_factor": penalty},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
 
 
 def measure(size, pole, step, symmetric, force_rtol, tangent="exact", rmap="radial",
-            penalty=100.0, contact="penalty"):  # fmt: skip
+            penalty=100.0):  # fmt: skip
     t0 = time.perf_counter()
     outcome, problem = simulate(
         scene(size, pole, step, symmetric, force_rtol, tangent=tangent, rmap=rmap,
-              penalty=penalty, contact=contact)
+              penalty=penalty)
     )  # fmt: skip
     wall = time.perf_counter() - t0
     at_check = outcome.records[1 : 1 + len(CHECK)]  # reported at CHECK, then at FINAL
@@ -101,7 +101,7 @@ def coarse(tolerances):
     first = None
     for tol in tolerances:
         data = read_toml(COARSE_SCENE, "scene file", SceneError)
-        data["solver"]["force_rtol"] = tol
+        data["newton"]["force_rtol"] = tol
         outcome, _ = simulate(scene_from_dict(data))
         forces = np.array([r.force for r in outcome.records[1:]])
         first = forces if first is None else first
@@ -120,22 +120,18 @@ def main():
     ap.add_argument("--force-rtol", type=float, nargs="+", default=[0.0, 1e-4])
     ap.add_argument(
         "--tangent", nargs="+", default=["exact"], choices=["exact", "symmetric"],
-        help="solver.tangent: each with each --force-rtol",
+        help="newton.tangent: each with each --force-rtol",
     )  # fmt: skip
     ap.add_argument(
         "--return-map",
         nargs="+",
         default=["radial"],
         choices=["radial", "midpoint"],
-        help="solver.return_map: each with each tangent and --force-rtol",
+        help="constitutive.return_map: each with each tangent and --force-rtol",
     )
     ap.add_argument(
         "--penalty", nargs="+", type=float, default=[100.0],
         help="contact.penalty_factor: each with each variant",
-    )  # fmt: skip
-    ap.add_argument(
-        "--contact", nargs="+", default=["penalty"], choices=["penalty", "augmented"],
-        help="the plain penalty, or contact.augmented_lagrangian = true",
     )  # fmt: skip
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "newton_budget.md")
     args = ap.parse_args()
@@ -144,21 +140,18 @@ def main():
     if args.step is None:
         ap.error("SIZE POLE STEP are required without --coarse")
     ref = reference()
-    variants = list(itertools.product(args.return_map, args.tangent, args.contact))
-    for rmap, tangent, contact in variants:  # compile every variant's forms before timing
+    variants = list(itertools.product(args.return_map, args.tangent))
+    for rmap, tangent in variants:  # compile every variant's forms before timing
         simulate(
             scene(args.size, args.pole, args.step, args.symmetric, 0.0, 2 * args.step, tangent,
-                  rmap, contact=contact)
+                  rmap)
         )  # fmt: skip
     rows = []
-    for (rmap, tangent, contact), pen, tol in itertools.product(
-        variants, args.penalty, args.force_rtol
-    ):
-        m = measure(args.size, args.pole, args.step, args.symmetric, tol, tangent, rmap, pen,
-                    contact)  # fmt: skip
+    for (rmap, tangent), pen, tol in itertools.product(variants, args.penalty, args.force_rtol):
+        m = measure(args.size, args.pole, args.step, args.symmetric, tol, tangent, rmap, pen)
         err = 100 * (m["forces"] / ref - 1)
         rows.append(
-            f"| {rmap} | {tangent} | {contact} | {pen:g} | {tol:g} | {m['its']} | "
+            f"| {rmap} | {tangent} | {pen:g} | {tol:g} | {m['its']} | "
             f"{m['its_to_0.15']} | {m['cutbacks']} | {m['failed']} | "
             + " | ".join(f"{e:+.2f} %" for e in err)
             + f" | {np.max(np.abs(err)):.2f} % | "
@@ -173,10 +166,10 @@ def main():
         f"{datetime.date.today().isoformat()}\n",
         f"Machine: {platform.node()} ({platform.machine()}), one process, MUMPS. Command: "
         f"`.venv/bin/python benchmarks/newton_budget.py {' '.join(sys.argv[1:])}`\n",
-        "| return map | tangent | contact | penalty factor | force_rtol | Newton its to 0.2 | "
+        "| return map | tangent | penalty factor | force_rtol | Newton its to 0.2 | "
         "to 0.15 | cutbacks | failed its | err 0.05 | err 0.1 | err 0.15 | max | "
         "mean penetration (nm) 0.05 / 0.1 / 0.15 | wall spread | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     atomic_append_text(args.out, "\n".join(text) + "\n")

@@ -41,7 +41,7 @@ steps = 5
 [mesh]
 size = 0.15
 degree = 2
-[solver]
+[stepping]
 stiffening_limit = 0.0
 max_strain_increment = 0.005
 """,

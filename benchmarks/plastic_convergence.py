@@ -37,7 +37,7 @@ def scene(loading: str, size: float, dstrain: float, degree: int):
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": ld,
             "mesh": {"size": size, "pole_size": size, "degree": degree},
-            "solver": {"stiffening_limit": 0.0},  # as measured (the default since 2026-12-22)
+            "stepping": {"stiffening_limit": 0.0},  # as measured: without the step control
             "output": {"field_interval": 0},
         }
     )

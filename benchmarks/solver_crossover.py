@@ -59,7 +59,8 @@ def make_scene(size: float, plastic: bool):
             "material": material,
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final, "steps": 2},
             "mesh": {"size": size, "pole_size": size / 4, "degree": 2, "patch_refinement": False},
-            "solver": {"max_strain_increment": 0.025, "linear_solver": "mumps"},
+            "newton": {"linear_solver": "mumps"},
+            "stepping": {"max_strain_increment": 0.025},
             "output": {"field_interval": 0},
         }
     )

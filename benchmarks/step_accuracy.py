@@ -1,4 +1,4 @@
-"""What load-step accuracy costs: plain runs, sub-incremented returns and Richardson
+"""What load-step accuracy costs: plain runs, the midpoint return and Richardson
 extrapolation, for 1:1:1 and uniaxial loading (nu 0.3, sy 100 MPa) to strain 0.15.
 
     .venv/bin/python benchmarks/step_accuracy.py [SIZE POLE_SIZE [LOADING...]] [--only METHOD...]
@@ -34,36 +34,34 @@ LOADINGS = {
     "1:1:1": {"rates": [1.0, 1.0, 1.0]},
     "uniaxial": {"rates": [0.0, 0.0, 1.0], "walls": ["z"]},
 }
-#: name -> (sub-steps to 0.15, solver keys)
+#: name -> (sub-steps to 0.15, scene keys by section)
 METHODS = {
     "plain 20": (20, {}),
-    "substeps 4, 20": (20, {"constitutive_substeps": 4}),
-    "substeps 4, 40": (40, {"constitutive_substeps": 4}),
-    "richardson 10+20": (20, {"richardson": True}),
-    "richardson 20+40": (40, {"richardson": True}),
-    "midpoint 10": (10, {"return_map": "midpoint"}),
-    "midpoint 20": (20, {"return_map": "midpoint"}),
-    "midpoint 40": (40, {"return_map": "midpoint"}),
+    "richardson 10+20": (20, {"stepping": {"richardson": True}}),
+    "richardson 20+40": (40, {"stepping": {"richardson": True}}),
+    "midpoint 10": (10, {"constitutive": {"return_map": "midpoint"}}),
+    "midpoint 20": (20, {"constitutive": {"return_map": "midpoint"}}),
+    "midpoint 40": (40, {"constitutive": {"return_map": "midpoint"}}),
 }
 REFERENCE = (40, 80, 160)
 
 
-def scene(loading, steps, size, pole, solver):
-    return scene_from_dict(
-        {
-            "material": {"yield_stress": 100.0, "poisson": 0.3},
-            "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
-            "mesh": {"size": size, "pole_size": pole, "patch_refinement": False},
-            # halving, as the recorded results were measured (cut-backs change the sub-step path)
-            "solver": {
-                "max_strain_increment": FINAL / steps,
-                "cutback_factor": 0.5,
-                "stiffening_limit": 0.0,
-                **solver,
-            },
-            "output": {"field_interval": 0},
-        }
-    )
+def scene(loading, steps, size, pole, keys):
+    data = {
+        "material": {"yield_stress": 100.0, "poisson": 0.3},
+        "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
+        "mesh": {"size": size, "pole_size": pole, "patch_refinement": False},
+        # halving, as the recorded results were measured (cut-backs change the sub-step path)
+        "stepping": {
+            "max_strain_increment": FINAL / steps,
+            "cutback_factor": 0.5,
+            "stiffening_limit": 0.0,
+        },
+        "output": {"field_interval": 0},
+    }
+    for section, table in keys.items():
+        data.setdefault(section, {}).update(table)
+    return scene_from_dict(data)
 
 
 def observed_orders(f1, f2, f4) -> list[str]:
@@ -80,10 +78,10 @@ def observed_orders(f1, f2, f4) -> list[str]:
     return out
 
 
-def measure(loading, steps, size, pole, solver):
+def measure(loading, steps, size, pole, keys):
     axis = 0 if loading == "1:1:1" else 2
     t0 = time.perf_counter()
-    outcome, problem = simulate(scene(loading, steps, size, pole, solver))
+    outcome, problem = simulate(scene(loading, steps, size, pole, keys))
     wall = time.perf_counter() - t0
     recs = outcome.records[1:]
     raw = np.array([r.force[axis] for r in recs])
@@ -115,7 +113,7 @@ def main():
         f"\n## mesh {size} mm, pole {pole} mm ({date}, {platform.node()} "
         f"{platform.machine()}, 1 MPI process: `{cmd}`)\n",
     ]
-    for warm in ({}, {"constitutive_substeps": 4}, {"return_map": "midpoint"}):  # compile
+    for warm in ({}, {"constitutive": {"return_map": "midpoint"}}):  # compile
         simulate(scene("uniaxial", 2, size, pole, warm))
 
     def emit(text):  # the section goes into RESULTS whole, at the end
@@ -147,8 +145,8 @@ def main():
         midpoint = {}
         for name, r in runs:
             if r is None:
-                steps, solver = METHODS[name]
-                r = measure(loading, steps, size, pole, solver)
+                steps, keys = METHODS[name]
+                r = measure(loading, steps, size, pole, keys)
             if name.startswith("midpoint"):
                 midpoint[METHODS[name][0]] = r["F"]
             err = 100 * (r["F"] - reference) / reference

@@ -1,4 +1,4 @@
-"""The exact and the symmetric tangent (solver.tangent) timed as a study runs them: one
+"""The exact and the symmetric tangent (newton.tangent) timed as a study runs them: one
 serial run per MPI process, two processes side by side (issue 8, item 6).
 
     .venv/bin/mpirun -n 2 .venv/bin/python benchmarks/tangent_side_by_side.py [--reps 3] \
@@ -40,9 +40,8 @@ def scene(tangent: str, final: float):
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final,
                         "steps": round(final / 0.0025)},  # reported every sub-step
             "mesh": {"size": 0.08, "pole_size": 0.02, "symmetric": True, "patch_refinement": False},
-            "solver": {"max_strain_increment": 0.0025, "force_rtol": 1e-4,
-                       "linear_solver": "mumps", "tangent": tangent,
-                       "stiffening_limit": 0.0},
+            "newton": {"force_rtol": 1e-4, "linear_solver": "mumps", "tangent": tangent},
+            "stepping": {"max_strain_increment": 0.0025, "stiffening_limit": 0.0},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip
