@@ -316,13 +316,16 @@ def test_a_removed_key_is_refused_in_one_line_that_says_what_to_write():
         scene_from_dict({"contact": {"augmented_lagrangian": True}})
     assert str(e.value) == (
         "contact.augmented_lagrangian = true: removed (measured, not adopted: "
-        "docs/decisions/removed-augmented-lagrangian.md); delete the key"
+        "docs/decisions/removed-augmented-lagrangian.md); delete the key (the plain penalty "
+        "remains; contact.penalty_factor sets its stiffness)"
     )
     with pytest.raises(SceneError) as e:
         scene_from_dict({"solver": {"constitutive_substeps": 4}})
     assert str(e.value) == (
         "solver.constitutive_substeps = 4: removed (measured, not adopted: "
-        "docs/decisions/removed-constitutive-substeps.md); delete the key"
+        "docs/decisions/removed-constitutive-substeps.md); delete the key (for a smaller "
+        'load-step error: constitutive.return_map = "midpoint", or a smaller '
+        "stepping.max_strain_increment)"
     )
     for page in ("removed-augmented-lagrangian.md", "removed-constitutive-substeps.md"):
         assert (REPO / "docs" / "decisions" / page).is_file()

@@ -381,18 +381,25 @@ MOVED_KEYS = {
 @dataclass(frozen=True)
 class RemovedKey:
     """A key whose method was measured and not adopted: ``value`` is the behaviour that
-    remains, ``decision`` the page with the measurements and how to bring it back."""
+    remains, ``decision`` the page with the measurements and how to bring it back,
+    ``instead`` what a scene that wanted the method can write."""
 
     value: Any
     decision: str
+    instead: str
 
 
 REMOVED_KEYS = {
     "contact.augmented_lagrangian": RemovedKey(
-        False, "docs/decisions/removed-augmented-lagrangian.md"
+        False,
+        "docs/decisions/removed-augmented-lagrangian.md",
+        "the plain penalty remains; contact.penalty_factor sets its stiffness",
     ),
     "solver.constitutive_substeps": RemovedKey(
-        1, "docs/decisions/removed-constitutive-substeps.md"
+        1,
+        "docs/decisions/removed-constitutive-substeps.md",
+        'for a smaller load-step error: constitutive.return_map = "midpoint", or a smaller '
+        "stepping.max_strain_increment",
     ),
 }
 #: Sections that exist only as old names (their keys are in MOVED_KEYS or REMOVED_KEYS).
@@ -692,7 +699,7 @@ def _removed(key: str, value: Any) -> str:
         return f"{key} was removed ({_toml_text(removed.value)} is the only behaviour)"
     raise SceneError(
         f"{key} = {_toml_text(value)}: removed (measured, not adopted: {removed.decision}); "
-        "delete the key"
+        f"delete the key ({removed.instead})"
     )
 
 
