@@ -35,7 +35,7 @@ def simulate(
     count. A SIGINT/SIGTERM (interrupt.py) ends the run at its last converged state, which
     is written like a stopped run's (status 'interrupted'); ``outcome.interrupted`` says so.
 
-    With ``solver.richardson`` the scene runs twice: at twice its sub-step (no output) and
+    With ``stepping.richardson`` the scene runs twice: at twice its sub-step (no output) and
     at its sub-step, each sub-step of the first halved exactly; every record of the second
     carries the extrapolation 2 F(h) - F(2h) (the load-step error is first order,
     benchmarks/results/step_accuracy.md) and its difference to the raw force. On one
@@ -51,7 +51,7 @@ def simulate(
 
     ``solve`` (stepping.Solve) does each Newton solve of the run, or of both runs of a
     Richardson pair (default: the problem's; a test's makes chosen sub-steps fail)."""
-    if not scene.solver.richardson:
+    if not scene.stepping.richardson:
         return _simulate(
             scene, out_dir, comm, extra_options, resume=resume, progress=progress, solve=solve
         )

@@ -28,7 +28,7 @@ GROWTH = 2.0
 #: of the larger sub-steps before it (1:1:1 at 0.12 mm with the default poles and steps of
 #: 0.01 stopped at strain 0.0725, at 0.05 mm at 0.081; the same meshes at 0.005 complete:
 #: benchmarks/results/newton.md). A run that never reaches the floor is not affected, nor
-#: one with solver.max_cutbacks = 0 (no halving at all).
+#: one with stepping.max_cutbacks = 0 (no halving at all).
 INTERVAL_RETRIES = 2
 
 
@@ -224,15 +224,15 @@ def from_scene(scene, refine: int = 1, coarsen: int = 1) -> Policies:
     """The policies of a run of ``scene`` whose sub-steps are ``coarsen`` times the scene's
     largest and split ``refine`` times (stepping.run_loading): every scene key the stepping
     uses is read here."""
-    solver = scene.solver
+    stepping, newton = scene.stepping, scene.newton
     return Policies(
-        splitting=Splitting(coarsen * solver.max_strain_increment * scene.time_scale(), refine),
+        splitting=Splitting(coarsen * stepping.max_strain_increment * scene.time_scale(), refine),
         cut_back=CutBack(
-            factor=solver.cutback_factor,
-            max_cutbacks=solver.max_cutbacks,
-            hard_iterations=max(1, solver.max_newton_iterations // 2),
+            factor=stepping.cutback_factor,
+            max_cutbacks=stepping.max_cutbacks,
+            hard_iterations=max(1, newton.max_iterations // 2),
         ),
         # max_cutbacks = 0: the scene wants no halving, nor a retry at half the sub-step
-        retry=IntervalRetry(INTERVAL_RETRIES if solver.max_cutbacks > 0 else 0),
-        stiffening=StiffeningControl(solver.stiffening_limit),
+        retry=IntervalRetry(INTERVAL_RETRIES if stepping.max_cutbacks > 0 else 0),
+        stiffening=StiffeningControl(stepping.stiffening_limit),
     )

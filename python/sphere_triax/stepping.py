@@ -3,10 +3,10 @@ policies of step_policies.py.
 
 The run must land exactly on the reported strains, survive hard steps and never advance a
 failed one. Each reported interval is split into equal sub-steps no larger than
-``solver.max_strain_increment`` (so a run at half the increment refines every sub-step of
+``stepping.max_strain_increment`` (so a run at half the increment refines every sub-step of
 the other exactly, which Richardson extrapolation needs; :class:`~sphere_triax.
 step_policies.Splitting`). Each attempt starts from a checkpoint of the whole problem
-state; a diverged Newton solve restores it and tries again at ``solver.cutback_factor`` of
+state; a diverged Newton solve restores it and tries again at ``stepping.cutback_factor`` of
 the sub-step (a quarter by default). After a converged sub-step the step doubles back
 towards the nominal one unless Newton needed more than half its iterations, so one hard
 sub-step does not slow the rest of the run (:class:`~sphere_triax.step_policies.CutBack`).
@@ -14,7 +14,7 @@ A sub-step that fails at ``nominal / 2**max_cutbacks`` (the floor) has the repor
 interval done again at half the nominal sub-step (:class:`~sphere_triax.step_policies.
 IntervalRetry`, :data:`~sphere_triax.step_policies.INTERVAL_RETRIES` times), then stops
 the run cleanly, with every converged step kept: no crawl. With
-``solver.stiffening_limit`` (on by default) a converged sub-step also caps the next one by
+``stepping.stiffening_limit`` (on by default) a converged sub-step also caps the next one by
 the growth of the wall-force rate beyond a power law, where it grew over the sub-step
 before too (the stage-4 onset), before Newton fails there (:class:`~sphere_triax.
 step_policies.StiffeningControl`).
@@ -63,11 +63,11 @@ class StepRecord:
     free_surface_fraction: float
     plastic_volume_fraction: float  # volume fraction that flowed in the last sub-step
     coalesced: dict[str, bool]  # connected plastic zones, see plastic_zones.py
-    # Richardson (solver.richardson): extrapolated forces and the estimated error of
+    # Richardson (stepping.richardson): extrapolated forces and the estimated error of
     # ``force`` (force_estimate - force); None for a plain run
     force_estimate: np.ndarray | None = None
     force_error: np.ndarray | None = None
-    # the truncated-sphere model's assumptions, measured (issue 10): contact area of each
+    # the truncated-sphere model's assumptions, measured: contact area of each
     # wall (mm^2, full particle), and the free surface's best-fit radius about the centre
     # and the RMS deviation from it (mm; NaN once no free surface is left)
     contact_area: np.ndarray | None = None
@@ -98,7 +98,7 @@ class LoadingState:
     failed_iterations: int = 0  # since the last record (StepRecord.failed_iterations)
     #: (|F(t) - F(t - dt)| / dt, t - dt / 2, g) of the last converged sub-step (N/s, the
     #: wall forces as a vector; s; -): the force rate, the time it belongs to and the growth
-    #: g that step_policies.stiffening measured with it, for solver.stiffening_limit
+    #: g that step_policies.stiffening measured with it, for stepping.stiffening_limit
     #: (StiffeningControl.last); None before the first sub-step and after a reversal
     force_rate: tuple[float, float, float] | None = None
 

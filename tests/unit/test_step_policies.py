@@ -261,10 +261,11 @@ def test_tally_counts_kept_and_failed_work_and_what_a_retry_discards():
 
 def test_from_scene_reads_the_scene_once():
     """Largest sub-step = coarsen x max_strain_increment x time_scale; hard_iterations =
-    max_newton_iterations // 2 = 20 // 2 = 10; max_cutbacks = 0 turns the retry off too."""
+    newton.max_iterations // 2 = 20 // 2 = 10; max_cutbacks = 0 turns the retry off too."""
     scene = scene_from_dict(
-        {"solver": {"max_strain_increment": 0.02, "max_newton_iterations": 20,
-                    "max_cutbacks": 0, "cutback_factor": 0.5, "stiffening_limit": 1.5}}
+        {"newton": {"max_iterations": 20},
+         "stepping": {"max_strain_increment": 0.02, "max_cutbacks": 0, "cutback_factor": 0.5,
+                      "stiffening_limit": 1.5}}
     )  # fmt: skip
     policies = from_scene(scene, refine=2, coarsen=2)
     assert policies.splitting == Splitting(2 * 0.02 * scene.time_scale(), refine=2)
