@@ -3,8 +3,8 @@
     python docs/gen_keys.py           # (re)write docs/keys.md
     python docs/gen_keys.py --check   # exit 1 when docs/keys.md is not what this writes
 
-Every section of ``sphere_triax.scene.SECTIONS`` (name -> dataclass; ``scene._SECTIONS``
-where SECTIONS is absent) gives one row per ``dataclasses.fields(cls)``. The meaning and the
+Every section of ``sphere_triax.scene.SECTIONS``, in that order, gives one row per field of
+its dataclass (``scene.SECTION_TYPES``). The meaning and the
 unit come from the field's metadata (``doc``, ``unit``); a default that depends on other
 keys is written as its rule from the metadata key ``default`` (``"size / 4"``), any other
 default as ``repr`` of the value.
@@ -40,8 +40,7 @@ def sections() -> dict[str, type]:
     """Section name -> dataclass, in the order a scene file lists them."""
     from sphere_triax import scene
 
-    found = getattr(scene, "SECTIONS", None)
-    return dict(found if found is not None else scene._SECTIONS)
+    return {name: scene.SECTION_TYPES[name] for name in scene.SECTIONS}
 
 
 def _cell(text: str) -> str:

@@ -396,19 +396,6 @@ def test_a_recorded_scene_of_the_old_tool_equals_the_scene_of_the_new_names(tmp_
     assert recorded == asked
 
 
-def test_key_reference_lists_every_key_once():
-    """key_reference: one Markdown row per scene key, from the metadata."""
-    from sphere_triax.scene import key_reference  # noqa: PLC0415
-
-    rows = key_reference()[2:]
-    keys = [tuple(c.strip() for c in row.split("|")[1:3]) for row in rows]
-    assert keys == [
-        (name, f.name) for name in SECTIONS for f in dataclasses.fields(SECTION_TYPES[name])
-    ]
-    assert "| stepping | cutback_factor | 0.25 |  |" in "\n".join(rows)
-    assert "| newton | atol | 1e-06 | N |" in "\n".join(rows)
-
-
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own process")
 def test_check_prints_one_note_per_old_key_and_refuses_a_removed_one(tmp_path):
     """`sphere-triax check` of a scene in the old layout: one stderr line per renamed or

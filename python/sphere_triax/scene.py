@@ -8,8 +8,8 @@ turns that into exit status 2 without a traceback.
 The sections (:data:`SECTIONS`): particle, material, loading, mesh, contact, newton (Newton
 and its linear solver), stepping (the sub-steps of the load and what a failed one does),
 constitutive (the integration of the plastic flow), output. Each field carries a one-line
-``doc`` (and a ``unit``) in its metadata, from which :func:`key_reference` writes the key
-reference. A key under its old name (:data:`MOVED_KEYS`: the old ``[solver]`` section)
+``doc`` (and a ``unit``) in its metadata, from which docs/gen_keys.py writes the key
+reference, docs/keys.md. A key under its old name (:data:`MOVED_KEYS`: the old ``[solver]`` section)
 loads in its new place, and a removed key (:data:`REMOVED_KEYS`) with the behaviour that
 remains is left out, each with a note; a removed key with any other value is refused.
 
@@ -832,21 +832,6 @@ def recorded_scene_from_text(text: str, run_format: int) -> Scene:
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"recorded scene: not valid TOML ({e})") from None
     return _as_recorded(data, run_format)
-
-
-def key_reference() -> list[str]:
-    """The scene keys as Markdown table rows (section, key, default, unit, description),
-    from the fields' metadata, in the order the resolved scene.toml writes them."""
-    rows = ["| section | key | default | unit | description |", "|---|---|---|---|---|"]
-    for name in SECTIONS:
-        for f in dataclasses.fields(SECTION_TYPES[name]):
-            if f.default is not dataclasses.MISSING:
-                default = "" if f.default is None else _toml_text(f.default)
-            else:
-                default = _toml_text(f.default_factory()) if f.default_factory() else ""
-            unit = f.metadata.get("unit", "")
-            rows.append(f"| {name} | {f.name} | {default} | {unit} | {f.metadata['doc']} |")
-    return rows
 
 
 def scene_to_dict(scene: Scene) -> dict[str, dict[str, Any]]:
