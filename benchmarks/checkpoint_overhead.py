@@ -68,6 +68,9 @@ def run(size, degree, walls, strain, steps, budget) -> str:
                 "steps": steps,
             },
             "mesh": {"size": size, "degree": degree, "patch_refinement": False},
+            # the numerics these results were measured with, named (the defaults change)
+            "newton": {"force_rtol": 0.0, "tangent": "exact"},
+            "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
             "output": {"field_interval": 0, "checkpoint_interval": 1},
         }
     )

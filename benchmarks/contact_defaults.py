@@ -47,8 +47,10 @@ def scene(size: float, penalty: float = 100.0):
         {
             "material": {"young": 1.0e4, "poisson": 0.3, "yield_stress": 100.0},
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.15, "steps": 15},
-            "mesh": {"size": size, "degree": 2},
+            # the numerics these results were measured with, named (the defaults change)
+            "mesh": {"size": size, "degree": 2, "patch_refinement": True},
             "contact": {"penalty_factor": penalty},
+            "newton": {"force_rtol": 0.0, "tangent": "exact"},
             # halving, as the recorded results (the penalty x10 / x100 runs cut back)
             "stepping": {
                 "max_strain_increment": 0.005,

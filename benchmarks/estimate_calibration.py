@@ -28,9 +28,15 @@ MESHES = [
     {"size": 0.1, "pole_size": 0.04, **_OFF}, {"size": 0.08, "pole_size": 0.02, **_OFF},
     {"size": 0.1, "pole_size": 0.01, **_OFF},
     {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1, **_OFF},
-    # the default refinement (pole and patch zones, the default loading's strain 0.2)
-    {"size": 0.12}, {"size": 0.1}, {"size": 0.08}, {"size": 0.06},
+    # the refinement that was the default (pole and patch zones, the default loading's
+    # strain 0.2)
+    *({"size": h, "patch_refinement": True} for h in (0.12, 0.1, 0.08, 0.06)),
 ]  # fmt: skip
+#: the numerics these results were measured with, named (the defaults change)
+NUMERICS = {
+    "newton": {"force_rtol": 0.0, "tangent": "exact"},
+    "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
+}
 
 
 def meshes() -> None:
@@ -47,7 +53,7 @@ def meshes() -> None:
                 continue  # uniform meshes do not depend on the walls
             scene = scene_from_dict(
                 {"loading": {"walls": walls, "rates": [1.0 * (a in walls) for a in "xyz"]},
-                 "mesh": spec}
+                 "mesh": spec, **NUMERICS}
             )  # fmt: skip
             octant = build_octant(scene, MPI.COMM_WORLD)
             nodes = []
@@ -71,6 +77,7 @@ def run(size: float) -> None:
                 "material": {"yield_stress": 100.0},
                 "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final_strain, "steps": 2},
                 "mesh": {"size": size, "patch_refinement": False},
+                **NUMERICS,
             }
         )
 

@@ -39,6 +39,9 @@ def main(meshes):
                     "pole_radius": prad,
                     "patch_refinement": False,
                 },
+                # the numerics these results were measured with, named (the defaults change)
+                "newton": {"force_rtol": 0.0, "tangent": "exact"},
+                "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
             }
         )
         t0 = time.perf_counter()

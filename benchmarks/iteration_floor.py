@@ -53,7 +53,7 @@ def make_scene(size: float, plastic: bool, solver: str, force_rtol: float = 0.0)
             "material": material,
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.06, "steps": 6},
             "mesh": {"size": size, "pole_size": size / 4, "degree": 2, "patch_refinement": False},
-            "newton": {"linear_solver": solver, "force_rtol": force_rtol},
+            "newton": {"linear_solver": solver, "force_rtol": force_rtol, "tangent": "exact"},
             "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 0.0},
             "output": {"field_interval": 0},
         }

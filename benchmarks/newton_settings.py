@@ -41,6 +41,10 @@ steps = 5
 [mesh]
 size = 0.15
 degree = 2
+patch_refinement = true
+[newton]
+force_rtol = 0.0
+tangent = "exact"
 [stepping]
 stiffening_limit = 0.0
 max_strain_increment = 0.005
@@ -56,6 +60,13 @@ steps = 8
 size = 0.1
 pole_size = 0.025
 degree = 2
+patch_refinement = true
+[newton]
+force_rtol = 0.0
+tangent = "exact"
+[stepping]
+max_strain_increment = 0.01
+stiffening_limit = 1.25
 """,
 }
 SETTINGS = {

@@ -36,8 +36,11 @@ def scene(loading: str, size: float, dstrain: float, degree: int):
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": ld,
-            "mesh": {"size": size, "pole_size": size, "degree": degree},
-            "stepping": {"stiffening_limit": 0.0},  # as measured: without the step control
+            # the numerics these results were measured with, named (the defaults change)
+            "mesh": {"size": size, "pole_size": size, "degree": degree, "patch_refinement": True},
+            "newton": {"force_rtol": 0.0, "tangent": "exact"},
+            # stiffening_limit 0: as measured, without the step control
+            "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 0.0},
             "output": {"field_interval": 0},
         }
     )

@@ -59,8 +59,10 @@ def make_scene(size: float, plastic: bool):
             "material": material,
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": final, "steps": 2},
             "mesh": {"size": size, "pole_size": size / 4, "degree": 2, "patch_refinement": False},
-            "newton": {"linear_solver": "mumps"},
-            "stepping": {"max_strain_increment": 0.025},
+            # force_rtol, tangent, stiffening_limit: the numerics these results were measured
+            # with, named (the defaults change)
+            "newton": {"linear_solver": "mumps", "force_rtol": 0.0, "tangent": "exact"},
+            "stepping": {"max_strain_increment": 0.025, "stiffening_limit": 1.25},
             "output": {"field_interval": 0},
         }
     )

@@ -51,6 +51,8 @@ def scene(loading, steps, size, pole, keys):
         "material": {"yield_stress": 100.0, "poisson": 0.3},
         "loading": {**LOADINGS[loading], "output_strains": list(CHECK)},
         "mesh": {"size": size, "pole_size": pole, "patch_refinement": False},
+        # the numerics these results were measured with, named (the defaults change)
+        "newton": {"force_rtol": 0.0, "tangent": "exact"},
         # halving, as the recorded results were measured (cut-backs change the sub-step path)
         "stepping": {
             "max_strain_increment": FINAL / steps,

@@ -42,10 +42,16 @@ R0, E, NU, SY = 0.5, 1.0e4, 0.3, 100.0
 
 
 def scenes(coarse: bool) -> dict:
-    mesh = {"size": 0.12, "pole_size": 0.12} if coarse else {"size": 0.05, "pole_size": 0.05}
+    size = 0.12 if coarse else 0.05
     step = 0.02 if coarse else 0.01
     uni_end, tri_end = (0.16, 0.24) if coarse else (0.15, 0.25)
-    common = {"material": {"young": E, "poisson": NU, "yield_stress": SY}, "mesh": mesh}
+    common = {
+        "material": {"young": E, "poisson": NU, "yield_stress": SY},
+        # the numerics the figure was made with, named (the defaults change)
+        "mesh": {"size": size, "pole_size": size, "patch_refinement": True},
+        "newton": {"force_rtol": 0.0, "tangent": "exact"},
+        "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
+    }
     return {
         "uniaxial": scene_from_dict(
             {
