@@ -70,7 +70,7 @@ def run(size, degree, walls, strain, steps, budget) -> str:
             "mesh": {"size": size, "degree": degree, "patch_refinement": False},
             # the numerics these results were measured with, named (the defaults change)
             "newton": {"force_rtol": 0.0, "tangent": "exact"},
-            "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
+            "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 0.0},
             "output": {"field_interval": 0, "checkpoint_interval": 1},
         }
     )

@@ -35,7 +35,7 @@ MESHES = [
 #: the numerics these results were measured with, named (the defaults change)
 NUMERICS = {
     "newton": {"force_rtol": 0.0, "tangent": "exact"},
-    "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
+    "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 0.0},
 }
 
 

@@ -41,7 +41,7 @@ def main(meshes):
                 },
                 # the numerics these results were measured with, named (the defaults change)
                 "newton": {"force_rtol": 0.0, "tangent": "exact"},
-                "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
+                "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 0.0},
             }
         )
         t0 = time.perf_counter()

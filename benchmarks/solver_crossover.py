@@ -62,7 +62,7 @@ def make_scene(size: float, plastic: bool):
             # force_rtol, tangent, stiffening_limit: the numerics these results were measured
             # with, named (the defaults change)
             "newton": {"linear_solver": "mumps", "force_rtol": 0.0, "tangent": "exact"},
-            "stepping": {"max_strain_increment": 0.025, "stiffening_limit": 1.25},
+            "stepping": {"max_strain_increment": 0.025, "stiffening_limit": 0.0},
             "output": {"field_interval": 0},
         }
     )

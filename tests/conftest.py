@@ -61,11 +61,17 @@ def coarse_1_1_1(**keys) -> Scene:
     return scene_from_dict(data)
 
 
+#: The numerics of the tests' small scenes unless a test names others: sub-steps of 0.01,
+#: Newton on the exact tangent to atol alone (cheap, and the tests of the stepping compare
+#: forces at a level force_rtol would move).
+TEST_NUMERICS = {"max_strain_increment": 0.01, "force_rtol": 0.0, "tangent": "exact"}
+
+
 def coarse_uniaxial(final_strain: float, steps: int, material=None, contact=None, **keys) -> Scene:
     """One wall (z) on the coarse mesh (0.15 mm, pole 0.05 mm), sy 100 MPa, nu 0.3 unless
     ``material`` says otherwise, the default contact unless ``contact`` does, no fields:
-    the small plastic scene of the stepping, restart and return-map tests, with the
-    :func:`numerics` keys given."""
+    the small plastic scene of the stepping, restart and return-map tests, with
+    :data:`TEST_NUMERICS` and the :func:`numerics` keys given over them."""
     return scene_from_dict(
         {
             "material": {"yield_stress": 100.0, "poisson": 0.3, **(material or {})},
@@ -73,7 +79,7 @@ def coarse_uniaxial(final_strain: float, steps: int, material=None, contact=None
                         "steps": steps},
             "mesh": {"size": 0.15, "pole_size": 0.05},
             "contact": contact or {},
-            **numerics(**keys),
+            **numerics(**{**TEST_NUMERICS, **keys}),
             "output": {"field_interval": 0},
         }
     )  # fmt: skip

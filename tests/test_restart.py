@@ -572,7 +572,7 @@ def test_a_run_folder_of_format_1_resumes(shared_tmp, signal_after):
     without it (here: stiffening_limit): it reads as the run it was, without the control
     (scene.FORMAT_1_VALUES), so it resumes a scene that names stiffening_limit = 0 in
     [stepping], from the command line's check (run_folder) to the checkpoint's, and ends on
-    the uninterrupted forces; it is refused for a scene of today's default (1.25), which is
+    the uninterrupted forces; it is refused for a scene with the control on (1.25), which is
     another run, and so is one whose recorded scene differs in a value."""
     from sphere_triax.checkpoint import CheckpointError  # noqa: PLC0415
     from sphere_triax.run_folder import prepare_run_folder, scene_digest  # noqa: PLC0415
@@ -626,8 +626,7 @@ def test_a_run_folder_of_format_1_resumes(shared_tmp, signal_after):
     with pytest.raises(CheckpointError, match="another scene"):
         simulate(scene, out, resume=True)
 
-    default = coarse_uniaxial(0.04, 2)
-    assert default.stepping.stiffening_limit == 1.25
-    out = stopped_run("old_default", without_key, default)
+    controlled = coarse_uniaxial(0.04, 2, stiffening_limit=1.25)
+    out = stopped_run("controlled", without_key, controlled)
     with pytest.raises(CheckpointError, match="another scene"):
-        simulate(default, out, resume=True)
+        simulate(controlled, out, resume=True)

@@ -219,15 +219,15 @@ def test_contradictory_keys_are_rejected(loading, key):
 @pytest.mark.parametrize(
     "stepping,limit",
     [
-        ({}, 1.25),  # on by default
-        ({"richardson": True}, 0.0),  # off for a Richardson pair, whose sub-steps nest
-        ({"stiffening_limit": 0.0}, 0.0),
+        ({}, 0.0),  # off by default
+        ({"richardson": True}, 0.0),  # and for a Richardson pair, whose sub-steps nest
+        ({"stiffening_limit": 1.25}, 1.25),
         ({"stiffening_limit": 2.0, "richardson": False}, 2.0),
     ],
 )
-def test_the_stiffening_control_is_on_unless_richardson(tmp_path, stepping, limit):
-    """The key left out takes 1.25, or 0 with richardson = true; the resolved scene.toml
-    reloads to the same value (with richardson it names 0, which is allowed)."""
+def test_the_stiffening_control_is_off_unless_named(tmp_path, stepping, limit):
+    """The key left out takes 0; the resolved scene.toml reloads to the same value (with
+    richardson it names 0, which is allowed)."""
     scene = scene_from_dict({"stepping": stepping} if stepping else {})
     assert scene.stepping.stiffening_limit == limit
     path = tmp_path / "resolved.toml"
@@ -364,9 +364,11 @@ def test_a_format_1_recorded_scene_reads_as_its_run_made_it(tmp_path):
     assert old.stepping.max_strain_increment == 0.005
     assert (old.stepping.cutback_factor, old.stepping.stiffening_limit) == (0.5, 0.0)
     assert old.mesh.patch_refinement is False
+    assert (old.newton.tangent, old.newton.force_rtol) == ("exact", 0.0)
     assert _recorded(tmp_path / "b", text, None) == old  # no run.json: format 1 too
     new = _recorded(tmp_path / "c", text, {"status": "completed", "format": RUN_FORMAT})
-    assert (new.stepping.cutback_factor, new.stepping.stiffening_limit) == (0.25, 1.25)
+    assert (new.stepping.cutback_factor, new.newton.tangent) == (0.25, "symmetric")
+    assert new.newton.force_rtol == 1e-4
     resolved = scene_to_toml(old)
     assert "[solver]" not in resolved and "[stepping]" in resolved
     again = _recorded(tmp_path / "d", resolved, {"status": "completed", "format": RUN_FORMAT})
@@ -387,7 +389,7 @@ def test_a_recorded_scene_of_the_old_tool_equals_the_scene_of_the_new_names(tmp_
             "material": {"young": 10000.0, "poisson": 0.3, "yield_stress": 100.0},
             "loading": {"rates": [1.0, 1.0, 1.0], "output_strains": [0.05, 0.1, 0.15]},
             "mesh": {"size": 0.08, "pole_size": 0.02, "patch_refinement": False},
-            "newton": {"linear_solver": "mumps"},
+            "newton": {"linear_solver": "mumps", "force_rtol": 0.0, "tangent": "exact"},
             "stepping": {"max_strain_increment": 0.005, "cutback_factor": 0.5,
                          "stiffening_limit": 0.0},
             "output": {"field_interval": 0},

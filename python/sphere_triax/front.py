@@ -135,8 +135,7 @@ def fineness(scene: Scene) -> tuple:
 
 def _without_step(scene: Scene) -> Scene:
     """The scene but for how it steps: the runs that one load-step extrapolation combines.
-    The step control by stiffening counts as stepping: a Richardson run has it off unless
-    it names it (scene.py), a plain one on by default."""
+    The step control by stiffening counts as stepping (a Richardson run has it off)."""
     stepping = dataclasses.replace(
         scene.stepping, max_strain_increment=1.0, richardson=False, stiffening_limit=0.0
     )

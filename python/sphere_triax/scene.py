@@ -129,7 +129,7 @@ class Loading:
 class Mesh:
     """gmsh octant of the sphere; optional refinement around the contact poles."""
 
-    size: float = _key(0.05, doc="element size away from the poles", unit="mm")
+    size: float = _key(0.08, doc="element size away from the poles", unit="mm")
     degree: int = _key(2, doc="Lagrange degree of the displacement and the geometry: 1, 2 or 3")
     # Refinement at the poles of the declared walls, on by default: the first contact patch
     # (radius ~R0 sqrt(2 strain), 0.07 mm at strain 0.01) must span several elements, or
@@ -141,7 +141,8 @@ class Mesh:
     pole_radius: float | None = _key(
         None, doc="distance from a pole where the size is back to size; absent: 3 size", unit="mm"
     )
-    # A second zone over the whole contact patch, on by default: the patch grows to
+    # A second zone over the whole contact patch, off by default (the default point of the
+    # front has none; docs/decisions/defaults.md): the patch grows to
     # R0 sqrt(1 - (1 - e)^2) (0.22 mm at strain 0.1), far past the pole zone, and where its
     # edge crosses elements of the bulk size the three walls of a 1:1:1 scene differ by up
     # to 1.1 % (0.08 mm) and 1.15 % (0.1 mm) (benchmarks/results/contact_defaults.md).
@@ -149,7 +150,7 @@ class Mesh:
     # back to size over 1.5 size beyond it (size_zones below). Part of the pole
     # refinement: pole_size = size (a uniform mesh) has neither.
     patch_refinement: bool = _key(
-        True, doc="refine each wall's whole contact patch over the loading to patch_size"
+        False, doc="refine each wall's whole contact patch over the loading to patch_size"
     )
     # None = size / 2, but not below R0 / 10 and not above size: meshes of <= 0.06 mm put
     # the walls within 1 % without it, so finer than R0 / 10 buys nothing there.
@@ -214,10 +215,10 @@ class Newton:
     # force_rtol x the largest wall force of the last converged step (N); 0 = off (atol
     # alone). The first, unloaded step keeps atol. 1e-4 saves 11-21 % of the iterations and
     # moves the forces by < 3e-4 relative (benchmarks/results/newton_budget.md): right for
-    # production runs (the paper preset uses it), wrong for step-convergence studies, whose
-    # differences between step sizes are of that size; so off by default.
+    # production runs (the default and the paper preset), wrong for step-convergence
+    # studies, whose differences between step sizes are of that size: those name 0.
     force_rtol: float = _key(
-        0.0, doc="convergence also below this fraction of the largest wall force; 0: off"
+        1e-4, doc="convergence also below this fraction of the largest wall force; 0: off"
     )
     # fewer Newton iterations than bt, the same forces (benchmarks/results/newton.md)
     line_search: str = _key("l2", doc="PETSc line search of Newton: l2, bt, basic or cp")
@@ -227,7 +228,7 @@ class Newton:
     # converges to the same state; near the solution the convergence is linear at the
     # (small) rate of the asymmetry instead of quadratic (benchmarks/results/newton_budget.md).
     tangent: str = _key(
-        "exact", doc='matrix Newton solves with: "exact" or "symmetric", (J + J^T) / 2'
+        "symmetric", doc='matrix Newton solves with: "exact" or "symmetric", (J + J^T) / 2'
     )
     petsc_options: dict[str, str] = _key(
         doc="PETSc options of the solver, without the leading '-', over the presets",
@@ -243,7 +244,7 @@ class Stepping:
     # The accuracy of the plastic time integration: a single converged step to strain 0.1
     # is 13 % off the incremental answer; 0.01 and 0.005 differ by ~1 %
     # (benchmarks/results/plastic_convergence.md).
-    max_strain_increment: float = _key(0.01, doc="largest strain increment of one sub-step")
+    max_strain_increment: float = _key(0.0025, doc="largest strain increment of one sub-step")
     # A sub-step that fails at nominal / 2**max_cutbacks ends the interval's attempts.
     max_cutbacks: int = _key(8, doc="cut-backs below the nominal sub-step, as powers of 2")
     # A quarter, as Abaqus/Standard's default: at the onset of stage 4 a halved step fails
@@ -258,10 +259,10 @@ class Stepping:
     # two converged sub-steps, the next one is at most as long as the load over which, at
     # the last growth, the rate grows by this factor (step_policies.stiffening). For the
     # stage-4 onset, where the force triples within 0.01 of strain and a full sub-step
-    # fails (benchmarks/results/hard.md). Off (0) when not given with richardson = true,
-    # whose pair of runs must nest.
+    # fails (benchmarks/results/hard.md). Off by default (the presets and the front's
+    # points run without it); a Richardson pair, whose sub-steps must nest, refuses it.
     stiffening_limit: float = _key(
-        1.25, doc="growth of the wall-force rate that caps the next sub-step; 0: off"
+        0.0, doc="growth of the wall-force rate that caps the next sub-step; 0: off"
     )
     # F_x_est, F_x_err columns; the load-step error is first order
     # (benchmarks/results/step_accuracy.md)
@@ -674,15 +675,6 @@ def _resolve_loading(loading: Loading, given: set[str]) -> Loading:
     return ld
 
 
-def _resolve_stepping(stepping: Stepping, given: set[str]) -> Stepping:
-    """The keys whose default follows from others: a Richardson pair's sub-steps must nest,
-    so without a stiffening_limit of its own it has the step control off (a given limit is
-    refused by _validate)."""
-    if stepping.richardson and "stiffening_limit" not in given:
-        return dataclasses.replace(stepping, stiffening_limit=0.0)
-    return stepping
-
-
 def _toml_text(value: Any) -> str:
     """A value as a scene file writes it (true, 4, "x"), for a message."""
     try:
@@ -761,8 +753,6 @@ def _build(data: dict[str, Any]) -> Scene:
         if name not in SECTIONS:
             _fail(name, f"unknown section (known: {', '.join(SECTIONS)})")
         sections[name] = _section(name, SECTION_TYPES[name], table)
-    if "stepping" in sections:
-        sections["stepping"] = _resolve_stepping(sections["stepping"], set(data["stepping"]))
     scene = Scene(**sections)
     _validate(scene)
     if "loading" in sections:
@@ -793,12 +783,14 @@ def load_scene(path: str | Path, notes: list[str] | None = None) -> Scene:
 RUN_FORMAT = 2
 
 #: Keys that a format-1 recorded scene may lack, each with the value its run used where
-#: today's default differs. The tool writes a run's resolved scene with every key, so a
-#: recorded scene without one of these was run with the value here.
+#: it differs from today's default. The tool writes a run's resolved scene with every key,
+#: so a recorded scene without one of these was run with the value here.
 FORMAT_1_VALUES = {
     "mesh.patch_refinement": False,  # no refinement of the contact patch
     "stepping.cutback_factor": 0.5,  # halving
     "stepping.stiffening_limit": 0.0,  # no step control by stiffening
+    "newton.force_rtol": 0.0,  # convergence to atol alone
+    "newton.tangent": "exact",  # the consistent tangent
 }
 
 

@@ -14,7 +14,7 @@ A sub-step that fails at ``nominal / 2**max_cutbacks`` (the floor) has the repor
 interval done again at half the nominal sub-step (:class:`~sphere_triax.step_policies.
 IntervalRetry`, :data:`~sphere_triax.step_policies.INTERVAL_RETRIES` times), then stops
 the run cleanly, with every converged step kept: no crawl. With
-``stepping.stiffening_limit`` (on by default) a converged sub-step also caps the next one by
+``stepping.stiffening_limit`` (off by default) a converged sub-step also caps the next one by
 the growth of the wall-force rate beyond a power law, where it grew over the sub-step
 before too (the stage-4 onset), before Newton fails there (:class:`~sphere_triax.
 step_policies.StiffeningControl`).
