@@ -92,7 +92,7 @@ if not diff <= rtol:
 EOF
 
 step "running the test suite in the container"
-# tests/analysis/test_table1.py reads the paper's values beside the checkout (../shared/paper,
+# tests/integration/test_table1.py reads the paper's values beside the checkout (../shared/paper,
 # /shared/paper for the image's /src) and skips without them: mount them there (read-only)
 # where they exist, so that nothing is skipped for that.
 paper=$(cd .. && pwd)/shared/paper

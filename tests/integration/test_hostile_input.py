@@ -16,12 +16,12 @@ import tomllib
 
 import pytest
 from mpi4py import MPI
+from test_scene import BAD_SCENES
 
 from conftest import on_every_rank
 from sphere_triax.cli import main
 from sphere_triax.scene import scene_from_dict, scene_to_toml
 from synthetic_runs import write_run
-from test_scene import BAD_SCENES
 
 OK = "[loading]\nfinal_strain = 0.02\nsteps = 1\n[mesh]\nsize = 0.25\npole_size = 0.25\n"
 #: The scene of the synthetic runs (synthetic_runs.write_run), to resume them with.

@@ -17,10 +17,10 @@ import tomllib
 from pathlib import Path
 
 import h5py
-import independent_model as ref
 import numpy as np
 import pytest
 
+import independent_model as ref
 from sphere_triax.analysis.table1 import (
     FIT_RANGE_NOTE,
     PAPER_TABLE1,

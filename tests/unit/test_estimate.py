@@ -51,15 +51,21 @@ def test_load_substeps_by_hand():
     """20 reported steps of 0.01 with sub-steps <= 0.01: 20; with <= 0.004: ceil(2.5) = 3
     each, 60. Output strains 0.005, 0.1: 1 + ceil(0.095 / 0.01) = 11. A path 0.1 -> 0.05
     with steps 2 (increment 0.05): 0.05, 0.1, 0.05 at 0.01 each: 5 + 5 + 5 = 15."""
-    assert load_substeps(scene_from_dict({})) == 20
-    assert load_substeps(scene_from_dict({"stepping": {"max_strain_increment": 0.004}})) == 60
-    assert load_substeps(scene_from_dict({"loading": {"output_strains": [0.005, 0.1]}})) == 11
-    assert load_substeps(scene_from_dict({"loading": {"path": [0.1, 0.05], "steps": 2}})) == 15
+    def substeps(loading=None, largest=0.01):
+        stepping = {"max_strain_increment": largest}
+        return load_substeps(scene_from_dict({"loading": loading or {}, "stepping": stepping}))
+
+    assert substeps() == 20
+    assert substeps(largest=0.004) == 60
+    assert substeps({"output_strains": [0.005, 0.1]}) == 11
+    assert substeps({"path": [0.1, 0.05], "steps": 2}) == 15
+    # the default sub-step, 0.0025: four per reported step of 0.01
+    assert load_substeps(scene_from_dict({})) == 80
 
 
 def test_limits():
     small, huge = scene_from_dict({}), scene_from_dict({"mesh": {"size": 1e-5}})
-    assert small.mesh.size == 0.05 and estimate(small).beyond_limits(None) == []
-    assert estimate(huge).dofs > 1e14 > DOF_LIMIT  # (0.05 / 1e-5)^3 = 1.25e11 x 16k dofs
+    assert small.mesh.size == 0.08 and estimate(small).beyond_limits(None) == []
+    assert estimate(huge).dofs > 1e14 > DOF_LIMIT  # (0.08 / 1e-5)^3 = 5.1e11 x 10k dofs
     assert "dofs" in estimate(huge).beyond_limits(None)[0]
     assert "memory" in estimate(small).beyond_limits(memory_mb_available=1.0)[0]

@@ -20,10 +20,10 @@ Notation: h = H/kappa, r_i = R0 - d_i, V0 = 4 pi R0^3 / 3, "pair" = the two wall
 
 import math
 
-import independent_model as ref
 import numpy as np
 import pytest
 
+import independent_model as ref
 from sphere_triax.analysis import truncated_sphere as ts
 from sphere_triax.analysis.hardness_fit import Run, fit_hardness, predict_forces
 

@@ -3,10 +3,10 @@
 import functools
 
 import h5py
-import independent_model as ref
 import numpy as np
 import pytest
 
+import independent_model as ref
 from sphere_triax.analysis import hardness_fit
 from sphere_triax.analysis.hardness_fit import (
     CURVE_COLUMNS,

@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 import pytest
-from independent_model import body_volume, contact_area
 
+from independent_model import body_volume, contact_area
 from sphere_triax.analysis.geometric_hardness import (
     GeometricHardness,
     fit_geometric_hardness,

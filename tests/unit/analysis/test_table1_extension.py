@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+
 from extended_reference import (
     A_TRUE,
     B_TRUE,
@@ -22,7 +23,6 @@ from extended_reference import (
     YIELD,
     synthetic_run,
 )
-
 from sphere_triax.analysis.dem import write_dem_parameters
 from sphere_triax.analysis.fits import table1
 from sphere_triax.analysis.report import result_dict, write_table1

@@ -4,9 +4,9 @@ against the model's impingement strain from the independent implementation
 
 import functools
 
-import independent_model as ref
 import pytest
 
+import independent_model as ref
 from sphere_triax.study import LOADINGS, MATERIALS, MAX_FINAL_STRAIN, PRESETS, final_strain
 
 R0, YOUNG = 0.5, 1.0e4

@@ -1,9 +1,9 @@
 """Tests of the analytic truncated-sphere model (Frenning 2013, Sec. 3-4). Units: mm, N, MPa."""
 
-import independent_model as ref
 import numpy as np
 import pytest
 
+import independent_model as ref
 from sphere_triax.analysis import truncated_sphere as ts
 from sphere_triax.analysis.truncated_sphere import (
     StrainDependentHardness,

@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from independent_model import body_volume, contact_area, solve_state
 
+from independent_model import body_volume, contact_area, solve_state
 from sphere_triax.analysis.assumptions import assumption_rows, assumptions_markdown
 from sphere_triax.analysis.truncated_sphere import bulk_modulus
 

@@ -6,10 +6,10 @@ Units: mm, N, MPa."""
 
 import math
 
-import independent_model as ref
 import numpy as np
 from scipy.optimize import brentq
 
+import independent_model as ref
 from sphere_triax.analysis.hardness_fit import Run
 
 R0 = 0.5

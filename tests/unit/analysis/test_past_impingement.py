@@ -9,9 +9,11 @@ Truths used here, none made by the module under test:
   shared with the package).  The package's fit must recover H, A, b and gamma from it.
 """
 
-import independent_model as ref
 import numpy as np
 import pytest
+from scipy.optimize import brentq
+
+import independent_model as ref
 from extended_reference import (
     A_TRUE,
     B_TRUE,
@@ -28,8 +30,6 @@ from extended_reference import (
     reference_onset,
     synthetic_run,
 )
-from scipy.optimize import brentq
-
 from sphere_triax.analysis import past_impingement as pi
 from sphere_triax.analysis.hardness_fit import Run
 from sphere_triax.analysis.truncated_sphere import (
