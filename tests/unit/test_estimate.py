@@ -51,6 +51,7 @@ def test_load_substeps_by_hand():
     """20 reported steps of 0.01 with sub-steps <= 0.01: 20; with <= 0.004: ceil(2.5) = 3
     each, 60. Output strains 0.005, 0.1: 1 + ceil(0.095 / 0.01) = 11. A path 0.1 -> 0.05
     with steps 2 (increment 0.05): 0.05, 0.1, 0.05 at 0.01 each: 5 + 5 + 5 = 15."""
+
     def substeps(loading=None, largest=0.01):
         stepping = {"max_strain_increment": largest}
         return load_substeps(scene_from_dict({"loading": loading or {}, "stepping": stepping}))
