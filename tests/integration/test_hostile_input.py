@@ -16,8 +16,8 @@ import tomllib
 
 import pytest
 from mpi4py import MPI
-from test_scene import BAD_SCENES
 
+from bad_scenes import BAD_SCENES
 from conftest import on_every_rank
 from sphere_triax.cli import main
 from sphere_triax.scene import scene_from_dict, scene_to_toml

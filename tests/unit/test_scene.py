@@ -11,6 +11,7 @@ import tomllib
 import pytest
 from mpi4py import MPI
 
+from bad_scenes import BAD_SCENES
 from conftest import REPO
 from sphere_triax.run_folder import recorded_scene
 from sphere_triax.scene import (
@@ -78,71 +79,6 @@ def test_resolved_scene_round_trips(tmp_path):
     path = tmp_path / "resolved.toml"
     path.write_text(scene_to_toml(scene))
     assert load_scene(path) == scene
-
-
-# (TOML text, the key the message must name, a word the message must contain); the command
-# line's handling of each (exit 2, one line, nothing written) is in test_hostile_input.py
-BAD_SCENES = [
-    ("[particle]\nradius = -0.5", "particle.radius", "> 0"),
-    ("[material]\npoisson = 0.5", "material.poisson", "0.5"),
-    ("[material]\npoisson = 0.7", "material.poisson", "0.5"),
-    ("[material]\nyoung = 'stiff'", "material.young", "number"),
-    ("[material]\nyield_stress = -1.0", "material.yield_stress", "> 0"),
-    ("[material]\nyoung_modulus = 1.0", "material.young_modulus", "unknown key"),
-    ("[partikel]\nradius = 0.5", "partikel", "unknown section"),
-    ("[loading]\nrates = [1.0, 1.0]", "loading.rates", "3 entries"),
-    ("[loading]\nrates = [1.0, -1.0, 1.0]", "loading.rates", ">= 0"),
-    ("[loading]\nrates = [0.0, 0.0, 0.0]", "loading.rates", "nothing loads"),
-    ("[loading]\nwalls = ['z']", "loading.rates", "not in loading.walls"),
-    ("[loading]\nwalls = ['z', 'w']\nrates = [0.0, 0.0, 1.0]", "loading.walls", "unknown wall"),
-    ("[loading]\nfinal_strain = 1.5", "loading.final_strain", "(0, 1)"),
-    ("[loading]\nsteps = 2.5", "loading.steps", "integer"),
-    ("[loading]\noutput_strains = [0.2, 0.1]", "loading.output_strains", "increasing"),
-    ("[loading]\npath = [0.1, 0.1]", "loading.path", "differ"),
-    ("[mesh]\nsize = 0.0", "mesh.size", "(0, particle.radius)"),
-    ('[material]\nyield_measure = "true"', "material.yield_measure", "'cauchy'"),
-    ('[stepping]\nrichardson = "yes"', "stepping.richardson", "true or false"),
-    ("[newton]\nforce_rtol = -1e-4", "newton.force_rtol", "[0, 0.01)"),
-    ("[newton]\nforce_rtol = 0.5", "newton.force_rtol", "[0, 0.01)"),
-    ('[newton]\ntangent = "lu"', "newton.tangent", "'exact' or 'symmetric'"),
-    ('[constitutive]\nreturn_map = "euler"', "constitutive.return_map", "'radial' or 'midpoint'"),
-    ("[newton]\nmax_iterations = 0", "newton.max_iterations", ">= 1"),
-    ("[newton]\nmax_newton_iterations = 5", "newton.max_newton_iterations", "unknown key"),
-    ("[stepping]\nmax_strain_increment = 0", "stepping.max_strain_increment", "(0, 1]"),
-    # old names: the value is checked in the new place, which the message names
-    ('[solver]\nreturn_map = "backward"', "constitutive.return_map", "'radial' or 'midpoint'"),
-    ("[solver]\nmax_newton_iterations = -1", "newton.max_iterations", ">= 1"),
-    ("[solver]\nmax_iterations = 5", "solver.max_iterations", "[solver] was split"),
-    ("[solver]\nrtol = 1e-8\n[newton]\nrtol = 1e-9", "newton.rtol", "given twice"),
-    (
-        "[solver.petsc_options]\nsnes_max_it = 3\n[newton.petsc_options]\nksp_view = 1",
-        "newton.petsc_options",
-        "given twice",
-    ),
-    ("solver = 3", "solver", "must be a table"),
-    # removed keys: only the behaviour that remains loads
-    ("[solver]\nconstitutive_substeps = 4", "solver.constitutive_substeps = 4", "removed"),
-    ("[solver]\nconstitutive_substeps = true", "solver.constitutive_substeps = true", "removed"),
-    ("[contact]\naugmented_lagrangian = true", "contact.augmented_lagrangian = true", "removed"),
-    ('[contact]\naugmented_lagrangian = "no"', 'contact.augmented_lagrangian = "no"', "removed"),
-    ("[mesh]\ndegree = 5", "mesh.degree", "1, 2 or 3"),
-    ("[mesh]\npole_size = 0.1\nsize = 0.05", "mesh.pole_size", "mesh.size"),
-    ("[mesh]\npatch_size = 0.1\nsize = 0.05", "mesh.patch_size", "mesh.size"),
-    ("[mesh]\npatch_size = -0.01", "mesh.patch_size", "(0, mesh.size]"),
-    ("[mesh]\npatch_refinement = 1", "mesh.patch_refinement", "true or false"),
-    ("[stepping]\ncutback_factor = 1.0", "stepping.cutback_factor", "[0.05, 0.9]"),
-    ("[stepping]\ncutback_factor = 0", "stepping.cutback_factor", "[0.05, 0.9]"),
-    ("[stepping]\nstiffening_limit = 0.8", "stepping.stiffening_limit", "0 (off) or > 1"),
-    ("[stepping]\nstiffening_limit = -2", "stepping.stiffening_limit", "0 (off) or > 1"),
-    (
-        "[stepping]\nstiffening_limit = 1.5\nrichardson = true",
-        "stepping.stiffening_limit",
-        "nest",
-    ),
-    ("[newton]\nlinear_solver = 'cholesky'", "newton.linear_solver", "mumps"),
-    ("[contact]\npenalty_factor = 0", "contact.penalty_factor", "> 0"),
-    ("[material\nyoung = 1", "", "not valid TOML"),
-]
 
 
 def test_bad_scene_messages_are_distinct():
