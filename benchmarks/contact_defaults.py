@@ -1,7 +1,7 @@
 """Do the default meshes resolve the contact? (issue 8, item 4)
 
 1:1:1, sy 100 MPa, nu 0.3, to strain 0.15 reported every 0.01, load step 0.005, at mesh sizes
-0.1, 0.08, 0.06, 0.05 mm with the default refinement (Scene.size_zones: the pole zone,
+0.1, 0.08, 0.06, 0.05 mm with the default refinement (size_field.size_zones: the pole zone,
 pole_size = size / 4 within 0.75 size of each pole, back to size at 3 size; and the patch
 zone, max(size / 2, R0 / 10) out to the contact radius at strain 0.15, 0.26 mm, back to
 size 1.5 size further), and a finer reference at 0.04 mm. Reports:

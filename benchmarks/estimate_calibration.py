@@ -21,6 +21,7 @@ from sphere_triax.estimate import estimated_cells
 from sphere_triax.mesh import build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
+from sphere_triax.size_field import size_zones
 
 _OFF = {"patch_refinement": False}  # the meshes of the calibration, before the patch zone
 MESHES = [
@@ -63,7 +64,7 @@ def meshes() -> None:
             m = scene.mesh
             print(
                 f"| {''.join(walls)} | {m.size} | {m.resolved_pole_size()} | {m.pole_radius} "
-                f"| {len(scene.size_zones(scene.wall_axes()[0])) > 1} "
+                f"| {len(size_zones(scene, scene.wall_axes()[0])) > 1} "
                 f"| {octant.num_cells} | {nodes[0]} | {nodes[1]} | {nodes[2]} "
                 f"| {estimated_cells(scene):.0f} |",
                 flush=True,

@@ -9,7 +9,7 @@ them are in benchmarks/results/estimate.md (``benchmarks/estimate_calibration.py
 
 - cells: gmsh puts CELLS_PER_VOLUME cells in h^3 of volume plus CELLS_PER_AREA in h^2 of
   surface; the refinement's size field h(r) around each declared wall's pole (the pole
-  and patch zones of Scene.size_zones) is integrated over the part of the octant it
+  and patch zones of size_field.size_zones) is integrated over the part of the octant it
   reaches. Within -36 %/+17 % of 16 real meshes; 0.97-1.07 of the 8 with patch zones.
 - dofs: 3 x nodes, nodes = a_k cells + b_k cells^(2/3) for Lagrange degree k (volume and
   surface nodes); from the real cell count, within 2.5 % on uniform meshes, and 14 % (P1),
@@ -30,6 +30,7 @@ import os
 from dataclasses import dataclass
 
 from sphere_triax.scene import Scene
+from sphere_triax.size_field import size_zones
 
 CELLS_PER_VOLUME = 5.3  # cells per h^3 (fine meshes: 5.17 at 0.05 mm, 5.30 at 0.04 mm)
 CELLS_PER_AREA = 1.0  # cells per h^2 of the octant's surface (coarse meshes)
@@ -103,7 +104,7 @@ def _shell_lens(r: float, radius: float) -> float:
 
 
 def _zone_size(r: float, zones: list[tuple[float, float, float]], size: float) -> float:
-    """The element size at distance r from a pole: the smallest over Scene.size_zones."""
+    """The element size at distance r from a pole: the smallest over size_field.size_zones."""
     out = size
     for h, d0, d1 in zones:
         out = min(out, h if r < d0 else h + (size - h) * (r - d0) / (d1 - d0) if r < d1 else size)
@@ -117,7 +118,7 @@ def estimated_cells(scene: Scene) -> float:
     area = math.pi * R**2 / 2 + 3 * math.pi * R**2 / 4
     density = volume / h**3
     for axis in scene.wall_axes():
-        zones = scene.size_zones(axis)
+        zones = size_zones(scene, axis)
         if not zones:
             continue
         reach = min(max(d1 for _, _, d1 in zones), R)

@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from sphere_triax import compat, interrupt
 from sphere_triax.scene import AXES, Scene
+from sphere_triax.size_field import size_zones
 
 CELL_TAGS = {"particle": 1}
 FACET_TAGS = {"curved_surface": 10, "symmetry_x": 11, "symmetry_y": 12, "symmetry_z": 13}
@@ -83,11 +84,11 @@ def _threshold(points: list[int], size_min: float, size: float, d0: float, d1: f
 
 
 def _pole_refinement(radius: float, scene: Scene, axes: tuple[int, ...], zone_axis=None) -> None:
-    """Background size field from Scene.size_zones around the poles on ``axes``: the
+    """Background size field from size_field.size_zones around the poles on ``axes``: the
     pole zone (the same for every wall) and each wall's patch zone (that of ``zone_axis``
     for every pole when given: the symmetric third)."""
     spec = scene.mesh
-    zones = {a: scene.size_zones(a if zone_axis is None else zone_axis) for a in axes}
+    zones = {a: size_zones(scene, a if zone_axis is None else zone_axis) for a in axes}
     gmsh.option.setNumber("Mesh.MeshSizeMax", spec.size)
     if not any(zones.values()):
         gmsh.option.setNumber("Mesh.MeshSizeMin", spec.size)

@@ -147,7 +147,7 @@ class Mesh:
     # edge crosses elements of the bulk size the three walls of a 1:1:1 scene differ by up
     # to 1.1 % (0.08 mm) and 1.15 % (0.1 mm) (benchmarks/results/contact_defaults.md).
     # patch_size out to the largest patch radius of each wall over the loading, growing
-    # back to size over 1.5 size beyond it (size_zones below). Part of the pole
+    # back to size over 1.5 size beyond it (size_field.py). Part of the pole
     # refinement: pole_size = size (a uniform mesh) has neither.
     patch_refinement: bool = _key(
         False, doc="refine each wall's whole contact patch over the loading to patch_size"
@@ -333,25 +333,6 @@ class Scene:
         """The largest inward displacement of wall ``axis`` over the loading / R0."""
         moves = [self.wall_displacements(t)[axis] for t, _, _ in self.report_times()]
         return max([0.0, *moves]) / self.particle.radius
-
-    def size_zones(self, axis: int) -> list[tuple[float, float, float]]:
-        """The mesh refinement around the pole of wall ``axis``: (element size, d0, d1)
-        per zone, the size within distance d0 of the pole growing linearly back to
-        mesh.size at d1 (mm); the element size at a point is the smallest over the zones.
-        Empty: no refinement. mesh.py builds the gmsh size field from this, estimate.py
-        integrates it."""
-        m, radius = self.mesh, self.particle.radius
-        if m.resolved_pole_size() >= m.size:
-            return []  # pole_size = size: a uniform mesh, no patch zone either
-        r = m.resolved_pole_radius()
-        zones = [(m.resolved_pole_size(), 0.25 * r, r)]
-        patch = m.resolved_patch_size(radius)
-        if m.patch_refinement and patch < m.size:
-            e = min(self.largest_wall_strain(axis), 1.0)
-            a = radius * math.sqrt(1.0 - (1.0 - e) ** 2)  # the truncated sphere's contact
-            if a > 0:
-                zones.append((patch, a, a + 1.5 * m.size))
-        return zones
 
 
 #: The sections of a scene file, in the order the resolved scene.toml writes them.

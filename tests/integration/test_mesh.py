@@ -15,6 +15,7 @@ from sphere_triax.compat import geometry_dofmap
 from sphere_triax.mesh import FACET_TAGS, build_octant
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
+from sphere_triax.size_field import size_zones
 
 
 def _octant(symmetric: bool, **mesh):
@@ -115,7 +116,7 @@ def test_patch_zone_covers_each_walls_contact_radius():
              "mesh": {"size": 0.1, "patch_refinement": patch}}
         )  # fmt: skip
 
-    assert scene([1.0] * 3).size_zones(0)[-1][:2] == pytest.approx((0.05, a), rel=1e-12)
+    assert size_zones(scene([1.0] * 3), 0)[-1][:2] == pytest.approx((0.05, a), rel=1e-12)
     with_zone = _effective_size(scene([1.0] * 3), 0, 0.85 * a, a)
     without = _effective_size(scene([1.0] * 3, patch=False), 0, 0.85 * a, a)
     assert with_zone < 1.14 * 0.05 < without
