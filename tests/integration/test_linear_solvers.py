@@ -55,7 +55,9 @@ def test_auto_picks_by_size_and_records_the_choice(shared_tmp, monkeypatch):
     MPI.COMM_WORLD.barrier()  # run.json is written on rank 0
     assert outcome.completed
     assert problem.num_dofs() < newton.GAMG_ABOVE_DOFS[("elastic", ranks)]
-    assert problem.newton.linear_solver == "mumps" and problem.newton.options["pc_type"] == "lu"
+    # MUMPS factorises the default (symmetric) tangent as LDL^T
+    assert problem.newton.linear_solver == "mumps"
+    assert problem.newton.options["pc_type"] == "cholesky"
     assert json.loads((shared_tmp / "small" / "run.json").read_text())["linear_solver"] == "mumps"
 
     monkeypatch.setitem(newton.GAMG_ABOVE_DOFS, ("elastic", 1), 10)

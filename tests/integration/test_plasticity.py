@@ -1,10 +1,9 @@
 """The elastoplastic particle: consistent tangent, isochoric flow, the reported forces.
 
-Isochoric flow is det G = 1 here, and the return map itself is checked against an
-independent numpy integration on non-proportional paths with J != 1 (test_material.py,
-test_substepping.py). A former check that the volume change follows from the pressure
-field was dropped: in the decoupled law the pressure depends on J alone, so it held for
-any displacement and any plastic metric."""
+Isochoric flow is det G = 1 here; the return map itself is checked against an independent
+numpy integration on non-proportional paths with J != 1 (test_material.py). In the
+decoupled law the pressure depends on J alone, so a check of the volume change against the
+pressure field would hold for any displacement and any plastic metric: there is none."""
 
 from __future__ import annotations
 
@@ -26,8 +25,10 @@ def _problem(**loading):
             "material": {"yield_stress": 100.0, "poisson": 0.3},
             "loading": loading,
             "mesh": {"size": 0.15, "pole_size": 0.15},
-            # tight tolerances: the quadratic tail must show over several iterations
-            "newton": {"rtol": 1e-10, "atol": 1e-9},
+            # the consistent tangent to tight tolerances, no load-relative stop: the
+            # quadratic tail must show over several iterations
+            "newton": {"rtol": 1e-10, "atol": 1e-9, "force_rtol": 0.0, "tangent": "exact"},
+            "stepping": {"max_strain_increment": 0.01},
         }
     )
     return ParticleProblem(scene, build_octant(scene))

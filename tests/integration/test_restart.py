@@ -475,7 +475,8 @@ def test_a_checkpoint_written_on_two_processes_restores_on_one(tmp_path):
     path = tmp_path / "checkpoint.h5"
     script = tmp_path / "write_checkpoint.py"
     script.write_text(CHECKPOINT_SCRIPT)
-    path_entries = [str(Path(__file__).parents[1]), os.environ.get("PYTHONPATH", "")]
+    here = Path(__file__).parent  # this module (the script imports it) and conftest beside it
+    path_entries = [str(here), str(here.parent), os.environ.get("PYTHONPATH", "")]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in path_entries if p)}
     proc = subprocess.run(
         [*mpirun(), "-n", "2", sys.executable, str(script), str(scene_file), str(path)],

@@ -143,7 +143,7 @@ def test_elastic_scene_has_no_load_step_error(shared_tmp):
             "mesh": {"size": 0.15, "pole_size": 0.05},
             # tight Newton tolerances: the claim is about the load path, not Newton
             "stepping": {"max_strain_increment": 0.002, "richardson": True},
-            "newton": {"rtol": 1e-12, "atol": 1e-11},
+            "newton": {"rtol": 1e-12, "atol": 1e-11, "force_rtol": 0.0},
             "output": {"field_interval": 0},
         }
     )  # fmt: skip

@@ -507,7 +507,7 @@ def test_step_series_observed_order(tmp_path):
 def test_reference_pending_single_and_unnested(tmp_path):
     """The finest sub-steps not yet run (a sweep run in parts): the reference comes from the
     finest that have (12 and 6 sub-steps: still exactly F*) and says what it waits for, and
-    that the plain points stepped with the control by stiffening (the default); no
+    that the plain points stepped with the control by stiffening where they did; no
     run of the anchor's scene at all makes it pending (no errors); one step size is the
     finest run itself; sequences whose ratio differs between intervals are not extrapolated."""
     (tmp_path / "s.toml").write_text(SYNTH)
@@ -517,8 +517,18 @@ def test_reference_pending_single_and_unnested(tmp_path):
     assert set(ref.points) == {"h0.05_de0.005", "h0.05_de0.01"}
     assert "not completed yet: h0.05_de0.0025 or rich; the reference changes" in ref.how
     assert ref.observed_order is None  # two levels left
-    # the plain points step with the control by stiffening (the default; "rich" has it off)
-    assert "stiffening was on in h0.05_de0.005, h0.05_de0.01: where it shortened" in ref.how
+    assert "stiffening was on" not in ref.how  # off by default
+    # plain points that step with the control by stiffening are named ("rich" has it off)
+    controlled = SYNTH.replace("[loadings]", "stepping = {stiffening_limit = 1.25}\n[loadings]")
+    controlled = controlled.replace(
+        'name = "rich"\n', 'name = "rich"\n"stepping.stiffening_limit" = 0.0\n'
+    )
+    (tmp_path / "c.toml").write_text(controlled)
+    sweep_c = load_sweep(tmp_path / "c.toml")
+    ref_c = reference_for(
+        sweep_c, "uniaxial", _synthetic(sweep_c, missing=("rich", "h0.05_de0.0025"))
+    )
+    assert "stiffening was on in h0.05_de0.005, h0.05_de0.01: where it shortened" in ref_c.how
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=("rich", "h0.05_de0.005")))
     np.testing.assert_allclose(ref.forces, F_LIMIT, rtol=1e-13)  # 24 and 6 sub-steps, r = 4
     assert "F_ref = (4 F[h0.05_de0.0025] - F[h0.05_de0.01]) / 3" in ref.how
@@ -526,11 +536,13 @@ def test_reference_pending_single_and_unnested(tmp_path):
     every = ("rich", "h0.05_de0.0025", "h0.05_de0.005", "h0.05_de0.01")
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep, missing=every))
     assert ref.forces is None and ref.how.startswith("pending")
-    single = SYNTH.split("[grid]")[0] + '[[point]]\n"mesh.size" = 0.05\n'
+    single = SYNTH.split("[grid]")[0] + (
+        '[[point]]\n"mesh.size" = 0.05\n"stepping.max_strain_increment" = 0.01\n'
+    )
     (tmp_path / "one.toml").write_text(single)
     sweep = load_sweep(tmp_path / "one.toml")
     ref = reference_for(sweep, "uniaxial", _synthetic(sweep))
-    np.testing.assert_allclose(ref.forces, F_LIMIT * (1 - 2 * 0.01))  # the default step
+    np.testing.assert_allclose(ref.forces, F_LIMIT * (1 - 2 * 0.01))  # the point's own step
     unnested = single.replace("[0.03, 0.06]", "[0.03, 0.05]") + (
         '[[point]]\n"mesh.size" = 0.05\n"stepping.max_strain_increment" = 0.007\n'
     )  # 3 + 2 and 5 + 3 sub-steps: ratios 5/3 and 3/2
@@ -747,8 +759,9 @@ def test_a_finished_run_survives_a_new_defaulted_key(tmp_path):
 
 @pytest.mark.parametrize(
     ("key", "recorded", "asked"),
-    [("cutback_factor", "0.5", "0.25"), ("patch_refinement", "false", "true")],
-)
+    [("cutback_factor", "0.5", "0.25"), ("tangent", '"exact"', '"symmetric"'),
+     ("force_rtol", "0.0", "0.0001")],
+)  # fmt: skip
 def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, recorded, asked):
     """A key whose default changed what a run does (scene.FORMAT_1_VALUES): a recorded scene
     of run-folder format 1 (run.json without "format") without it was run with the value
@@ -758,13 +771,14 @@ def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, 
     from sphere_triax.scene import RUN_FORMAT, scene_to_toml
     from sphere_triax.sweep import is_done
 
-    section = "stepping" if key == "cutback_factor" else "mesh"
+    section = "stepping" if key == "cutback_factor" else "newton"
     for value, done in ((recorded, True), (asked, False)):
         (tmp_path / "s.toml").write_text(
             GOOD.replace('"mesh.size" = 0.1', f'"mesh.size" = 0.1\n"{section}.{key}" = {value}')
         )
         (run,) = load_sweep(tmp_path / "s.toml").runs
-        folder = tmp_path / value / run.folder
+        out = tmp_path / value.strip('"')
+        folder = out / run.folder
         folder.mkdir(parents=True)
         text = "\n".join(
             ln for ln in scene_to_toml(run.scene).splitlines() if not ln.startswith(key)
@@ -772,9 +786,9 @@ def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, 
         (folder / "scene.toml").write_text(text)
         (folder / "run.json").write_text('{"status": "completed"}')
         (folder / "sweep.json").write_text(json.dumps({"scene": text, "status": "completed"}))
-        assert is_done(tmp_path / value, run) is done, (key, value)
+        assert is_done(out, run) is done, (key, value)
         (folder / "run.json").write_text(json.dumps({"status": "completed", "format": RUN_FORMAT}))
-        assert is_done(tmp_path / value, run) is not done, (key, value, RUN_FORMAT)
+        assert is_done(out, run) is not done, (key, value, RUN_FORMAT)
 
 
 def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
