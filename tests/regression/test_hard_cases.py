@@ -26,9 +26,27 @@ pytestmark = pytest.mark.hard_cases
 SY, NU = 100.0, 0.3
 
 
+#: The numerics the budgets were measured with, where a case does not name its own: the
+#: patch zone on, sub-steps of 0.01 with the step control by stiffening at 1.25, Newton on
+#: the exact tangent to atol alone.
+HARD_NUMERICS = {
+    "mesh": {"patch_refinement": True},
+    "stepping": {"max_strain_increment": 0.01, "stiffening_limit": 1.25},
+    "newton": {"force_rtol": 0.0, "tangent": "exact"},
+}
+
+
+def measured_scene(data: dict):
+    """``data`` over :data:`HARD_NUMERICS` (the keys it names win)."""
+    merged = {k: dict(v) for k, v in HARD_NUMERICS.items()}
+    for section, table in data.items():
+        merged[section] = {**merged.get(section, {}), **table}
+    return scene_from_dict(merged)
+
+
 def scene(material=None, mesh=None, numeric=None, **loading):
     """The hard cases' scene; ``numeric``: keys of conftest.numerics by name."""
-    return scene_from_dict(
+    return measured_scene(
         {
             "material": {"yield_stress": SY, "poisson": NU, **(material or {})},
             "loading": loading,
@@ -121,7 +139,7 @@ def test_case02_near_incompressible_elastic():
     """nu = 0.49 (kappa = 83 GPa, 36 x E/3): no locking-driven breakdown of P2. Stable:
     converges without cutbacks, finite, 1:1:1 forces equal within 5 % (coarse mesh)."""
     outcome, problem = simulate(
-        scene_from_dict(
+        measured_scene(
             {
                 "material": {"poisson": 0.49},
                 "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.03, "steps": 3},
@@ -158,7 +176,7 @@ def test_case04_single_step_to_strain_01():
     in benchmarks/results/plastic_convergence.md is 1 % between 0.01 and 0.005)."""
     uni = dict(rates=[0.0, 0.0, 1.0], walls=["z"])
     one = scene(**uni, output_strains=[0.1])
-    one = scene_from_dict(
+    one = measured_scene(
         {
             "material": {"yield_stress": SY, "poisson": NU},
             "loading": {**uni, "output_strains": [0.1]},
@@ -231,7 +249,7 @@ def test_case07_penalty_scaling(factor):
     runs = {}
     for name, f in (("base", 1.0), ("other", factor)):
         runs[name] = simulate(
-            scene_from_dict(
+            measured_scene(
                 {
                     "material": {"yield_stress": SY, "poisson": NU},
                     "loading": loading,
@@ -326,7 +344,7 @@ CASE12_MESH = {"pole_size": 0.03, "patch_refinement": False}
 @pytest.fixture(scope="module")
 def case12_reference():
     """Case 12's scene at sub-steps of 0.005 from the start (it never meets the barrier)."""
-    fine = scene_from_dict(
+    fine = measured_scene(
         {
             "material": {"yield_stress": SY, "poisson": NU},
             "loading": CASE12,
