@@ -1,4 +1,4 @@
-"""Do the default meshes resolve the contact? (issue 8, item 4)
+"""Do the default meshes resolve the contact?
 
 1:1:1, sy 100 MPa, nu 0.3, to strain 0.15 reported every 0.01, load step 0.005, at mesh sizes
 0.1, 0.08, 0.06, 0.05 mm with the default refinement (size_field.size_zones: the pole zone,
@@ -12,8 +12,9 @@ size 1.5 size further), and a finer reference at 0.04 mm. Reports:
 - the penalty's share of the force: the same scene at 0.08 mm with penalty_factor 100
   (default), 1000 and 10000, each force against the default's (target: the default's
   penalty error below 0.3 %). A stiffer penalty lowers the penetration error but locks the
-  P2 facets (session 1: x100 gave +2.9 %), so the change from 100 to 1000 bounds the
-  default's penalty error and the 10000 column shows the locking.
+  P2 facets (x100: +2.9 % on hard case 07's 0.12 mm mesh, tests/regression/test_hard_cases.py;
+  +1.7 to +3.4 % at 0.08 mm, benchmarks/results/contact_defaults.md), so the change from 100
+  to 1000 bounds the default's penalty error and the 10000 column shows the locking.
 
     .venv/bin/python benchmarks/contact_defaults.py [--out benchmarks/results/contact_defaults.md]
 

@@ -23,13 +23,13 @@ from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate
 from sphere_triax.size_field import size_zones
 
-_OFF = {"patch_refinement": False}  # the meshes of the calibration, before the patch zone
+_OFF = {"patch_refinement": False}  # the calibration's meshes without the patch zone
 MESHES = [
     *({"size": h, "pole_size": h, **_OFF} for h in (0.25, 0.15, 0.12, 0.1, 0.08, 0.06, 0.05, 0.04)),
     {"size": 0.1, "pole_size": 0.04, **_OFF}, {"size": 0.08, "pole_size": 0.02, **_OFF},
     {"size": 0.1, "pole_size": 0.01, **_OFF},
     {"size": 0.06, "pole_size": 0.002, "pole_radius": 0.1, **_OFF},
-    # the refinement that was the default (pole and patch zones, the default loading's
+    # the pole and patch zones (mesh.patch_refinement, the patch to the default loading's
     # strain 0.2)
     *({"size": h, "patch_refinement": True} for h in (0.12, 0.1, 0.08, 0.06)),
 ]  # fmt: skip

@@ -1,4 +1,4 @@
-"""Does the geometric hardness predict a loading it was not fitted on? (issue 10, item 3)
+"""Does the geometric hardness predict a loading it was not fitted on?
 
     .venv/bin/python benchmarks/geometric_hardness_loo.py RUN_DIR... [--out FILE]
 

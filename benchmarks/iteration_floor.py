@@ -1,14 +1,13 @@
-"""What one Newton iteration costs against its floor (issue 8, item 6).
+"""What one Newton iteration costs against its floor.
 
 The floor of an iteration is one Jacobian assembly, one residual assembly and one linear
 solve as the run does it: for MUMPS, a numeric factorisation and the triangular solves of a
 matrix whose pattern has been analysed before (the run analyses once, on its first
-Jacobian; until 2026-12-18 the floor was a solve from scratch, analysis included, which put
-elastic runs below their floor); for GAMG, set-up and GMRES.  Everything else an iteration
-does is overhead: the line search's extra residual evaluations, PETSc and Python
+Jacobian; a floor that solved from scratch, analysis included, would put elastic runs below
+it: benchmarks/results/iteration_floor.md); for GAMG, set-up and GMRES.  Everything else an
+iteration does is overhead: the line search's extra residual evaluations, PETSc and Python
 bookkeeping.  The time per iteration counts every iteration SNES made, those of failed
-(cut-back) sub-steps included, since the run's SNES time includes them (until 2026-12-18 it
-divided by the converged sub-steps' iterations alone, which raised the plastic ratio).
+(cut-back) sub-steps included, since the run's SNES time includes them.
 This script runs a short 1:1:1 scene (sy 100, nu 0.3, to strain 0.06 in steps of 0.01),
 plastic and purely elastic, on the same mesh, and then times the floor's three parts at the
 run's final state in the same process (each the best of three), so that the ratio holds

@@ -1,10 +1,11 @@
-"""Newton settings against iteration counts (issue 8, item 2).
+"""Newton settings against iteration counts.
 
 Two plastic scenes (sy 100, nu 0.3), each run once per setting through the command line
 with ``-p`` PETSc options on top of the defaults:
 
 - uniaxial, 0.15 mm, two sub-steps of 0.005 per reported step to strain 0.05 (the scene of
-  tests/test_restart.py: its first yield stalled the l2 line search);
+  tests/integration/test_restart.py: at its first yield the l2 line search stalls,
+  benchmarks/results/newton.md);
 - 1:1:1, 0.1 mm with 0.025 mm at the poles, 8 steps to strain 0.04 (first yield, contact
   growth and the first coalescence: where the iterations go).
 

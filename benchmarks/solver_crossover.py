@@ -1,4 +1,4 @@
-"""Where GMRES + GAMG overtakes MUMPS, on one process and on two (issue 8, item 6).
+"""Where GMRES + GAMG overtakes MUMPS, on one process and on two.
 
 Per mesh size and law (elastic, plastic) this script runs a short 1:1:1 scene with MUMPS
 to a representative state (elastic: strain 0.02; plastic: strain 0.05, where the plastic

@@ -1,5 +1,5 @@
-"""Wall time per 0.01 of strain over finished runs (issue 8, item 3: no 0.01 of strain may
-cost more than 5 x the run's median).
+"""Wall time per 0.01 of strain over finished runs (the target: no 0.01 of strain costs
+more than 5 x the run's median).
 
     .venv/bin/python benchmarks/step_cost.py RUN_DIR... [--bound 5]
 

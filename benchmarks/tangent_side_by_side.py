@@ -1,5 +1,5 @@
 """The exact and the symmetric tangent (newton.tangent) timed as a study runs them: one
-serial run per MPI process, two processes side by side (issue 8, item 6).
+serial run per MPI process, two processes side by side.
 
     .venv/bin/mpirun -n 2 .venv/bin/python benchmarks/tangent_side_by_side.py [--reps 3] \
         [--final 0.05] [--out benchmarks/results/newton_budget.md]

@@ -1,6 +1,6 @@
 """Leave one loading out: the law past impingement (past_impingement.py) fitted on all
 closed-box loadings but one, its largest relative error past impingement on the one left out
-(issue 10, item 2: is the 5 % target met on a loading the fit has not seen?).
+(is the 5 % target met on a loading the fit has not seen?).
 
     .venv/bin/python benchmarks/stage4/leave_one_out.py RUN_FOLDER...   # one material
 

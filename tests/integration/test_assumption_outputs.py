@@ -1,4 +1,4 @@
-"""The measured model assumptions of the curves (issue 10): contact area per wall and the
+"""The measured model assumptions of the curves: contact area per wall and the
 free surface's best-fit radius, on a state whose answer is known in closed form.
 
 A uniform dilation u = alpha X (no solve: the measurements only read u and the walls)

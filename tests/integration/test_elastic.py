@@ -25,7 +25,7 @@ def test_triaxial_elastic_forces_equal_within_mesh_error():
     forces differ by discretisation error only. Its size is estimated by the change of
     each force when the pole elements are halved (0.02 -> 0.01 mm); on the finer mesh the
     walls must agree within that change (the finer mesh's own error is smaller) and
-    within 1 % (measured 0.16-0.63 %, see the issue note)."""
+    within 1 % (measured 0.16-0.63 %)."""
     coarse, fine = _triaxial(0.02), _triaxial(0.01)
     mean = fine.mean(axis=1)
     spread = (fine.max(axis=1) - fine.min(axis=1)) / mean

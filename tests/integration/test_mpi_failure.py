@@ -1,8 +1,8 @@
 """A failure on one rank ends every rank: under mpirun -n 2 a write failure on rank 0 (disk
 full at step 1), a MemoryError on rank 1 alone (in a Newton solve) and an unwritable --out
 each end the job with a non-zero status and one line of ours, instead of leaving the other
-rank waiting in a collective call. The subprocess timeout (30 s, the issue's bound; a run of
-this scene takes ~5 s) is the hang detector, not a speed measurement."""
+rank waiting in a collective call. The subprocess timeout (30 s; a run of this scene takes
+~5 s) is the hang detector, not a speed measurement."""
 
 from __future__ import annotations
 

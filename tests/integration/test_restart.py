@@ -1,4 +1,4 @@
-"""Checkpoint and restart, and SIGINT/SIGTERM (issue 9 item 2).
+"""Checkpoint and restart, and SIGINT/SIGTERM.
 
 A run is killed (SIGKILL) in the middle of a Newton solve, resumed with ``--resume``, and
 its curves compared with those of an uninterrupted run of the same scene: equal to 1e-10

@@ -133,8 +133,8 @@ def test_every_factor_ends_past_a_barrier(factor):
     Whatever the factor, the run completes, no sub-step is below the floor (halved by a
     retry of the interval), and no solve is repeated from the same state with the same
     sub-step but by such a retry.
-    Factors 0.35-0.9 once retried a sub-step at the floor stretched over a sliver before the
-    target for ever (MAX_SOLVES catches that)."""
+    At factors 0.35-0.9 a stepping that retries a sub-step at the floor stretched over a
+    sliver before the target does so for ever (MAX_SOLVES catches that)."""
     problem = StandIn(
         scene(factor=factor), lambda a, b: b <= 0.03 + 1e-12 or b - a <= 0.0125 + 1e-12
     )
@@ -189,10 +189,10 @@ def test_stiffening_limit_leaves_power_laws_up_to_two_alone(n, caplog):
     (b^3 - a^3) / (b - a) = a^2 + ab + b^2 = 1e-4, 7e-4 and 19e-4, the middles 0.005,
     0.015 and 0.025: g = ln 7 - ln 3 > 0 after the second, then g = ln(19 / 7) - ln(5 / 3)
     after the third, the second growth in a row, so the fourth sub-step is
-    ln(1.25) / g x 0.01 = 4.57e-3. (Until 2026-12-20 the rule counted all growth and
-    shortened the first sub-steps of every run, Hertz's n = 1.5 among them: 11 more Newton
-    iterations over strain 0.02-0.05 on benchmarks/hard/; until 2026-12-22 one growth was
-    enough, and the third sub-step was ln(1.25) / (ln 7 - ln 3) x 0.01.)"""
+    ln(1.25) / g x 0.01 = 4.57e-3. (A rule that counts all growth shortens the first
+    sub-steps of every run, Hertz's n = 1.5 among them: 11 more Newton iterations over strain
+    0.02-0.05 on benchmarks/hard/, benchmarks/results/hard.md; with one growth enough, the
+    third sub-step would be ln(1.25) / (ln 7 - ln 3) x 0.01.)"""
     problem = StandIn(
         scene(final=0.1, steps=1, increment=0.01, max_cutbacks=8, stiffening=1.25),
         lambda a, b: True,
@@ -234,8 +234,8 @@ class JumpyReadOuts(ReadOuts):
 def test_stiffening_limit_leaves_a_jumpy_rate_alone():
     """JumpyReadOuts: every other sub-step sees its rate triple (g = ln 3 - ln(t2 / t1) > 0),
     but never two in a row, so no sub-step is shortened: the rule acts on growth sustained
-    over two sub-steps. (With one growth enough, the rule of 2026-12-20 to -22, hard case
-    05 cost 177 Newton iterations and 53 sub-steps against 146 and 39 without the control,
+    over two sub-steps. (With one growth enough, hard case 05 costs 177 Newton iterations
+    and 53 sub-steps against 146 and 39 without the control, benchmarks/results/hard.md,
     and this test fails.)"""
     problem = StandIn(
         scene(final=0.1, steps=1, increment=0.01, max_cutbacks=8, stiffening=1.25),

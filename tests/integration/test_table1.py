@@ -198,7 +198,7 @@ def test_csv_only_minimal_columns_and_labels(tmp_path):
     assert t.sensitivity["leave_one_out"] == []
     assert len(t.sensitivity["leave_one_run_out"]) == 2
     assert 150.0 < t.fit_with_unconfined.H < 182.2 * (1 - 1e-3)
-    # the 'with uniaxial' RMS adds the uniaxial residuals at the table's H: no longer 0
+    # the 'with uniaxial' RMS adds the uniaxial residuals at the table's H: not 0, as without
     rows = {d["key"]: d for d in t.rms_definitions}
     assert rows["contact/pooled/model_impingement/without"]["rms"] < 1e-6
     assert rows["contact/pooled/model_impingement/with"]["rms"] > 1.0

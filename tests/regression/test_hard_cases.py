@@ -65,18 +65,18 @@ def arrays(outcome):
     )
 
 
-#: Newton iterations (of the converged sub-steps) and load sub-steps each case took on
-#: 2026-12-13, and the Newton iterations of its failed attempts on 2026-12-18 with the
-#: cut-back of a quarter (DOLFINx 0.11, these tests, totals over the run; with halving,
-#: case01 fails 52 iterations' worth); a case may cost 25 % more, so that a Newton or
-#: step-control change costing a quarter more turns it red. case07: penalty x0.01 / x100.
+#: Newton iterations (of the converged sub-steps), load sub-steps and Newton iterations of
+#: the failed attempts each case takes with the cut-back of a quarter (DOLFINx 0.11, these
+#: tests, totals over the run; with halving, case01 fails 52 iterations' worth); a case may
+#: cost 25 % more, so that a Newton or step-control change costing a quarter more turns it
+#: red. case07: penalty x0.01 / x100.
 #: Where a case has failed attempts, they may also exceed that by one attempt (the
 #: scene's newton.max_iterations): failed iterations come in attempts of up to that many,
 #: and a sub-step at the edge of converging within the cap converges on one platform and
-#: fails on another (DOLFINx 0.9 in the container, 2026-12-20: case01 failed 50
-#: iterations, two attempts, against 25; case04 12, two attempts of 6, against 6; their
-#: converged iterations and sub-steps were within 12 % of the budgets). A case without
-#: failed attempts failed none on either platform, and must not start to.
+#: fails on another (DOLFINx 0.9 in the container, benchmarks/results/container.md: case01
+#: 50 failed iterations, two attempts, against 25; case04 12, two attempts of 6, against 6;
+#: their converged iterations and sub-steps within 12 % of the budgets). A case without
+#: failed attempts fails none on either platform, and must not start to.
 BUDGETS = {
     "case01": (206, 30, 25),
     "case02": (20, 3, 0),
@@ -88,7 +88,7 @@ BUDGETS = {
     "case07_x100": (102, 9, 31),
     "case10": (113, 20, 0),
     "case12": (136, 15, 166),  # the interval retry: failed tries + the converged ones it redid
-    "case13": (225, 40, 0),  # stiffening_limit = 1.25, the rule of 2026-12-22 (default)
+    "case13": (225, 40, 0),  # stiffening_limit = 1.25, growth over two sub-steps (default)
 }
 
 
@@ -114,8 +114,8 @@ PLAIN_STEPS = {"stiffening_limit": 0.0}  # the sub-steps as the budgets were mea
 
 @pytest.fixture(scope="module")
 def deep_triaxial_nu04():
-    """Without the step control by stiffening (on by default since 2026-12-22), so that
-    Newton fails at the stage-4 onset and the cut-backs must recover (case 13 has it on)."""
+    """Without the step control by stiffening (on by default), so that Newton fails at the
+    stage-4 onset and the cut-backs must recover (case 13 has it on)."""
     return simulate(scene(material={"poisson": 0.4}, numeric=PLAIN_STEPS, **DEEP_1_1_1))
 
 
@@ -337,7 +337,7 @@ def test_case11_deep_triaxial_np2_equals_np1(tmp_path):
 
 
 CASE12 = dict(rates=[1.0, 1.0, 1.0], final_strain=0.1, steps=2)
-#: the mesh of front point h0.12_pole0.03_de0.01 (without the patch zone, which postdates it)
+#: the mesh of front point h0.12_pole0.03_de0.01, which has no patch zone
 CASE12_MESH = {"pole_size": 0.03, "patch_refinement": False}
 
 
@@ -361,18 +361,18 @@ def test_case12_barrier_state_recovered_by_an_interval_retry(case12_reference):
     """1:1:1 at 0.12 mm with the default pole zone (0.03 mm) and sub-steps of 0.01: on
     DOLFINx 0.11 the path of those sub-steps reaches a state at strain 0.0725 that no
     smaller sub-step gets past (Newton cycles at 1e-3 N down to the floor of 8 halvings;
-    without step_policies.INTERVAL_RETRIES the run stopped there, front point
-    h0.12_pole0.03_de0.01); the interval is done again from strain 0.05 at half the
-    sub-step. On DOLFINx 0.9 (the container) the path passes that state: where Newton
-    cycles depends on the last digits. Stable, whichever path the platform takes: the run
-    completes within its budget, and its forces at 0.1 are within 2 % of a run at
-    sub-steps of 0.005 from the start: the path is sub-steps of 0.01 throughout (0.9,
-    2026-12-20: 1.2 % below, 1.4 % on the z wall: the first-order load-step error of the
-    larger sub-step) or, after the retry, 0.005 from strain 0.05 (0.11: within 0.05 %).
-    That the retry itself recovers is case 12b's test, on a barrier that does not depend
-    on the platform. Converged to atol alone (force_rtol = 0), as when the barrier was
-    found: at the default force_rtol of 1e-4 of the ~10 N wall force, the cycling at
-    1e-3 N counts as converged."""
+    without step_policies.INTERVAL_RETRIES the run stops there, front point
+    h0.12_pole0.03_de0.01, benchmarks/results/newton.md); the interval is done again from
+    strain 0.05 at half the sub-step. On DOLFINx 0.9 (the container) the path passes that
+    state: where Newton cycles depends on the last digits. Stable, whichever path the
+    platform takes: the run completes within its budget, and its forces at 0.1 are within
+    2 % of a run at sub-steps of 0.005 from the start: the path is sub-steps of 0.01
+    throughout (0.9: measured 1.2 % below, 1.4 % on the z wall: the first-order load-step
+    error of the larger sub-step) or, after the retry, 0.005 from strain 0.05 (0.11:
+    within 0.05 %). That the retry itself recovers is case 12b's test, on a barrier that
+    does not depend on the platform. Converged to atol alone (force_rtol = 0), where the
+    barrier shows: at the default force_rtol of 1e-4 of the ~10 N wall force, the cycling
+    at 1e-3 N counts as converged."""
     coarse = scene(mesh=CASE12_MESH, numeric={"force_rtol": 0.0}, **CASE12)
     outcome, problem = simulate(coarse)
     assert outcome.completed, outcome.message
@@ -393,10 +393,10 @@ def test_case12b_interval_retry_restores_the_interval_start(caplog):
     (displacement, plastic history, time, the predictor's previous state): it needs one
     retry and no real Newton failure, the forces at 0.05 equal those of the run without a
     barrier (same path, to 1e-9), and at 0.075 they match the run at half the sub-step
-    from the start to 0.5 %. With the plastic history not restored (solver.py, tried
-    2026-12-20) the run takes two retries and 7 real failures besides the 10 injected
-    ones, and its forces at 0.075 are 0.47-0.65 % high: the retry and cut-back counts are
-    what catch it, the force check only just."""
+    from the start to 0.5 %. With the plastic history not restored (solver.py) the run
+    takes two retries and 7 real failures besides the 10 injected ones, and its forces at
+    0.075 are 0.47-0.65 % high: the retry and cut-back counts are what catch it, the force
+    check only just."""
     import logging
 
     loading = dict(rates=[1.0, 1.0, 1.0], final_strain=0.075, steps=3)
@@ -430,11 +430,11 @@ def test_case13_stiffening_control_keeps_the_stage4_onset_cheap(deep_triaxial_nu
     triples) takes a failed attempt of the full 25 iterations and 5.2 times the median
     interval's iterations (the fixture's run, asserted below so that this test shows what
     the control changes); with it, no sub-step fails, no interval costs more than 5 times
-    the median (issue 8, item 3, stated there for wall time: here by Newton iterations,
-    which the wall time follows), and the run keeps to its budget. Its forces are no
-    further from a run at sub-steps of 0.0025 than the plain run's, or within 1 % of it, at
-    every reported strain
-    (measured 2026-12-22, F_x: the same to 0.14, where the control does not act; -1.8 %
+    the median (the bound of benchmarks/step_cost.py, stated there for wall time: here by
+    Newton iterations, which the wall time follows), and the run keeps to its budget. Its
+    forces are no further from a run at sub-steps of 0.0025 than the plain run's, or within
+    1 % of it, at every reported strain
+    (benchmarks/results/hard.md, F_x: the same to 0.14, where the control does not act; -1.8 %
     against -2.7 % at 0.16, -2.2 % against -3.4 % at 0.18, -0.50 % against +0.29 % at 0.20:
     the smaller sub-steps carry less of the first-order load-step error; the largest
     interval 2.5 x the median; 225 Newton iterations in 40 sub-steps)."""

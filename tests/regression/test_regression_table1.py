@@ -21,20 +21,17 @@ pytestmark = pytest.mark.mpi
 # Tolerance on H relative to the paper's Table 1, per material (sy, nu). Derivation (numbers
 # in benchmarks/results/table1_presets.md, same machine, same code):
 #   d_paper  = |H_paper_preset - H_Table1| / H_Table1: our paper-grade preset (0.08 mm, pole
-#              0.02 mm, symmetric octant, plain steps of 0.0025 since 2026-12-18, `make
-#              paper`) against the paper;
+#              0.02 mm, symmetric octant, plain steps of 0.0025, `make paper`) against the
+#              paper;
 #   d_coarse = |H_ci - H_paper_preset| / H_paper_preset: the CI preset's discretisation error;
 #   tolerance = d_paper + d_coarse, rounded up to the next 0.5 %.
-#     (100, 0.3): 1.10 % + 0.20 % = 1.30 % -> 1.5 % (1.10 + 0.50 % -> 2.0 % until the
-#                 cut-back of a quarter, 2026-12-18: ci H 185.12 -> 184.56 MPa)
+#     (100, 0.3): 1.10 % + 0.20 % = 1.30 % -> 1.5 % (ci H 184.56 MPa with the cut-back of a
+#                 quarter; with halving 185.12 MPa, 1.10 + 0.50 % -> 2.0 %)
 #     (100, 0.4): 0.55 % + 1.75 % = 2.30 % -> 2.5 %
 #     (200, 0.3): 1.51 % + 0.05 % = 1.57 % -> 2.0 %
 #     (200, 0.4): 0.64 % + 0.74 % = 1.38 % -> 1.5 %
-# The ci preset measured +1.60, +2.31, +1.46, +1.38 % (2026-12-13), +1.30, +2.31, +1.46,
-# +1.38 % since stepping.cutback_factor = 0.25 (2026-12-18). With the 0.1 mm free
-# paper preset (2026-12-14) the rule gave the same 2.0, 2.5, 2.0, 1.5 %; with the one before
-# (0.05 mm, steps 0.01, Richardson) 2.0, 2.5, 2.5, 1.5 %; before Richardson in both presets,
-# 4.0, 4.5, 2.5, 4.5 %.
+# The ci preset measures +1.30, +2.31, +1.46, +1.38 % against Table 1 with
+# stepping.cutback_factor = 0.25 (+1.60 % for (100, 0.3) with halving).
 TOLERANCE = {
     (100.0, 0.3): 0.015,
     (100.0, 0.4): 0.025,

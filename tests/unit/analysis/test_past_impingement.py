@@ -77,7 +77,7 @@ def test_linear_volumetric_law_is_26_percent_low_at_J_066():
     lin = pi.linear_volumetric_pressure(J, KAPPA)
     assert nh / KAPPA == pytest.approx(0.4275758, abs=1e-7)
     assert nh / lin - 1 == pytest.approx(0.2576, abs=1e-4)
-    # the code's former asymptote 4 r^2 kappa (1 - 8 r^3/V0) is that linear form for the cube
+    # the paper's elastic asymptote 4 r^2 kappa (1 - 8 r^3/V0) is that linear form for the cube
     a = (J * V0 / 8) ** (1 / 3)
     old = elastic_asymptote_force(a, KAPPA, R0)
     new = pi.bulk_asymptote_forces([a, a, a], R0, KAPPA)[0]
