@@ -28,10 +28,11 @@ BUDGETS = {"test": "at most 12 min", "check": "at most 2 min", "test-slow": "", 
 
 
 def summary_line(output: str) -> str:
-    """The last pytest summary line (``N passed ... in T s``), or the last line."""
+    """The pytest summary lines (``N passed ... in T s``) of the target, or its last line."""
     lines = [ln.strip("= ") for ln in output.splitlines() if ln.strip()]
     found = [ln for ln in lines if (" passed" in ln or " failed" in ln) and " in " in ln]
-    return " / ".join(found[-2:]) if found else (lines[-1] if lines else "")
+    unique = list(dict.fromkeys(found))  # the ranks of an mpirun print the same line
+    return " / ".join(unique) if unique else (lines[-1] if lines else "")
 
 
 def main(argv=None) -> int:
