@@ -135,7 +135,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument("--part", metavar="K/N", help="every N-th run, from the K-th")
     sweep.add_argument(
-        "--results", type=Path, help="also copy front.md, front.json, front.png there"
+        "--results",
+        type=Path,
+        help="keep a row per finished run in RESULTS/ledger.jsonl (a run completed there is "
+        "done) and copy front.md, front.json, front.png there",
     )
     sweep.add_argument("--np", type=int, default=1, help="MPI processes per run (default 1)")
     sweep.add_argument(
@@ -402,15 +405,16 @@ def _sweep(args, comm) -> int:
             "study SWEEP.toml: start a sweep as one process (each run is a process of its "
             "own; --np N runs each on N MPI processes)"
         )
+    from sphere_triax.analysis.front_report import write_front
     from sphere_triax.estimate import estimate
-    from sphere_triax.front import write_front
-    from sphere_triax.sweep import is_done, run_sweep
+    from sphere_triax.sweep import is_done, ledger_rows, run_sweep
 
     sweep, runs = _prepare_sweep(args)
     if args.dry_run:
         todo = 0.0
+        rows = ledger_rows(args.results)
         for r in runs:
-            done = is_done(args.out, r, args.results)
+            done = is_done(args.out, r, rows)
             seconds = _estimated_seconds(r.scene)
             todo += 0.0 if done else seconds
             print(
@@ -428,7 +432,7 @@ def _sweep(args, comm) -> int:
             args.np,
             echo=lambda s: print(s, flush=True),
             warm_up=not args.no_warm_up,
-            kept=args.results,
+            results=args.results,
         )
     command = "sphere-triax " + shlex.join(args.argv)
     front, text = write_front(sweep, args.out, command, args.results)

@@ -18,6 +18,7 @@ Units: mm, N, MPa, s (so stresses and moduli in MPa = N/mm^2, rates in mm/s).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import tomllib
@@ -796,6 +797,11 @@ def load_recorded_scene(path: str | Path, run_format: int) -> Scene:
     (run_folder.run_format; :data:`FORMAT_1_VALUES`): what a skip or resume compares
     against the scene asked for."""
     return _as_recorded(read_toml(path, "scene file", SceneError), run_format)
+
+
+def recorded_scene_from_dict(data: dict[str, Any], run_format: int) -> Scene:
+    """:func:`load_recorded_scene` of parsed TOML data (a ledger row's scene keys)."""
+    return _as_recorded(copy.deepcopy(data), run_format)
 
 
 def recorded_scene_from_text(text: str, run_format: int) -> Scene:

@@ -32,10 +32,11 @@ run its own peak memory and keeps a crash from ending the sweep. A run whose fol
 completed run.json of the same resolved scene and its sweep.json is skipped, so a sweep is
 resumed by running the same command, and can be run in parts (``--part k/n``, ``--only``).
 
-With ``--results RESULTS`` each finished run's small files (:data:`KEPT`: the scene, the
-status, the cost and the curves, a few kB) are also kept in RESULTS/runs/POINT/LOADING/,
-the folder that is committed, and a run kept there counts as done: the sweep goes on from
-its committed results on another machine, or after DIR is lost.
+With ``--results RESULTS`` each finished run gets a row in RESULTS/ledger.jsonl (runs/
+ledger.py: its scene, status, forces at the checked strains and cost, about 1 kB; the [fit]
+runs keep their files), the file that is committed, and a run completed there counts as
+done: the sweep goes on from its committed ledger on another machine, or after DIR is
+lost.
 
 A scene key under its old name (scene.MOVED_KEYS) names the same point as its new name (its
 derived name too) and gets a note; so does a removed key given with the behaviour that
@@ -66,8 +67,18 @@ from pathlib import Path
 from typing import Any
 
 from sphere_triax import interrupt
-from sphere_triax.files import atomic_write_text, read_toml, umask_mode
+from sphere_triax.files import atomic_write_text, read_toml
 from sphere_triax.run_folder import recorded_scene, run_format
+from sphere_triax.runs.ledger import (
+    LEDGER,
+    LedgerError,
+    RunRecord,
+    make_row,
+    read_ledger,
+    record_from_folder,
+    record_from_row,
+    write_ledger,
+)
 from sphere_triax.scene import (
     MOVED_KEYS,
     OLD_SECTIONS,
@@ -84,8 +95,6 @@ from sphere_triax.scene import (
 
 CHECKED_STRAINS = (0.05, 0.10, 0.15)
 INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
-#: What RESULTS/runs keeps of a finished run: all that the front and the fit read.
-KEPT = ("scene.toml", "run.json", COST, "curves.csv", "stages.json")
 TOP_KEYS = ("sweep", "base", "loadings", "point", "grid", "fit")
 FIT_KEYS = ("point", "strain_step")
 FIT_POINT = "fit"  # the point name of the Table 1 runs (reserved)
@@ -526,63 +535,64 @@ def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
     return cost
 
 
-def finished_run(roots, run: SweepRun) -> tuple[Path, dict[str, Any]] | None:
-    """(root, sweep.json) of the first of ``roots`` (DIR, then RESULTS) whose folder of
-    ``run`` holds it finished, completed ones first (a run that stopped in DIR but completed
-    in RESULTS is the latter); None if none does."""
-    found = [(Path(r), run_state(r, run)) for r in roots if r is not None]
-    found = [(r, c) for r, c in found if c is not None]
-    done = [(r, c) for r, c in found if c["status"] == "completed"]
+def finished(out: Path, run: SweepRun, strains, rows=None) -> RunRecord | None:
+    """The record of ``run`` finished in DIR (``out``) or in the ledger's ``rows``,
+    completed ones first (a run that stopped in DIR but completed in the ledger is the
+    latter); None if neither has it."""
+    found = []
+    cost = run_state(out, run)
+    if cost is not None:
+        found.append(record_from_folder(run, Path(out) / run.folder, cost, strains))
+    if rows and run.name in rows:
+        record = record_from_row(run, rows[run.name])
+        if record is not None:
+            found.append(record)
+    done = [r for r in found if r.completed]
     return (done or found or [None])[0]
 
 
-def is_done(out: Path, run: SweepRun, kept: Path | None = None) -> bool:
-    """Completed in DIR, or kept completed in RESULTS (``kept``)."""
-    found = finished_run((out, kept), run)
-    return found is not None and found[1]["status"] == "completed"
-
-
-def keep_run(out: Path, kept: Path, run: SweepRun) -> bool:
-    """Copy the :data:`KEPT` files of a finished run from DIR to RESULTS, as a whole: into a
-    temporary folder beside the target (``.NAME.*.keep``, ignored by git), then renamed into
-    place, so a half-copied folder never looks like a kept run. A completed kept run is
-    replaced only by a completed one (a run that stopped in DIR must not overwrite it).
-    False if nothing was kept."""
+def is_done(out: Path, run: SweepRun, rows=None) -> bool:
+    """Completed in DIR, or completed in the ledger's ``rows``."""
     cost = run_state(out, run)
-    if cost is None:
-        return False
-    mine = run_state(kept, run)
-    if mine is not None and mine["status"] == "completed" and cost["status"] != "completed":
-        return False
-    source, target = Path(out) / run.folder, Path(kept) / run.folder
-    names = [n for n in KEPT if (source / n).exists()]
-    if mine is not None and sorted(p.name for p in target.iterdir()) == sorted(names):
-        if all((source / n).read_bytes() == (target / n).read_bytes() for n in names):
-            return True  # kept as it is: leave the committed files untouched
-    target.parent.mkdir(parents=True, exist_ok=True)
+    if cost is not None and cost["status"] == "completed":
+        return True
+    record = record_from_row(run, rows[run.name]) if rows and run.name in rows else None
+    return record is not None and record.completed
 
-    def scratch() -> Path:
-        return Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".keep"))
 
-    tmp, aside = scratch(), None
+def ledger_rows(results: Path | None) -> dict[str, dict[str, Any]]:
+    """The rows of RESULTS/ledger.jsonl (none without RESULTS)."""
+    if results is None:
+        return {}
     try:
-        for name in names:
-            shutil.copyfile(source / name, tmp / name)
-        os.chmod(tmp, umask_mode(0o777))
-        if target.exists():
-            aside = scratch()
-            os.replace(target, aside / target.name)
-        try:
-            os.replace(tmp, target)
-        except BaseException:
-            if aside is not None:  # put the kept run back before anything is deleted
-                os.replace(aside / target.name, target)
-            raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if aside is not None:
-            shutil.rmtree(aside, ignore_errors=True)
-    return True
+        return read_ledger(Path(results) / LEDGER)
+    except LedgerError as e:
+        raise SweepError(str(e)) from None
+
+
+def keep_runs(sweep: Sweep, out: Path, results: Path) -> int:
+    """Write a ledger row into RESULTS/ledger.jsonl for every run of ``sweep`` finished in
+    DIR (the [fit] runs keep their files too); a completed row is replaced only by a
+    completed run (a run that stopped in DIR must not overwrite it). The rows of runs that
+    are not in DIR, or not in the sweep, stay. Returns the number of rows written."""
+    rows = ledger_rows(results)
+    changed = 0
+    for run in (*sweep.runs, *sweep.fit_runs):
+        cost = run_state(out, run)
+        if cost is None:
+            continue
+        mine = record_from_row(run, rows[run.name]) if run.name in rows else None
+        if mine is not None and mine.completed and cost["status"] != "completed":
+            continue
+        record = record_from_folder(run, Path(out) / run.folder, cost, sweep.strains)
+        row = make_row(record, keep_files=run.point == FIT_POINT)
+        if rows.get(run.name) != row:
+            rows[run.name] = row
+            changed += 1
+    if changed:
+        Path(results).mkdir(parents=True, exist_ok=True)
+        write_ledger(Path(results) / LEDGER, rows)
+    return changed
 
 
 def mpirun_command() -> str | None:
@@ -678,23 +688,24 @@ def run_sweep(
     np: int = 1,
     echo=print,
     warm_up: bool = True,
-    kept: Path | None = None,
+    results: Path | None = None,
 ) -> SweepProgress:
     """Run every run not done yet, one process each, one after the other (timings are
     only comparable when nothing else runs); with ``warm_up``, a tiny run of the same
-    forms first for each kind of run (see :func:`warm_up_scene`), untimed. With ``kept``
-    (RESULTS), a run kept completed there is done, and each finished run is kept there.
+    forms first for each kind of run (see :func:`warm_up_scene`), untimed. With
+    ``results`` (RESULTS), a run completed in its ledger is done.
     A signal (caught by the caller's interrupt.handling()) stops the run in progress and
     the sweep; the same call runs that run again."""
     progress = SweepProgress()
     warmed: set[str] = set()
+    rows = ledger_rows(results)
     for run in runs:
         if interrupt.requested():
             break
         folder = Path(out) / run.folder
-        if is_done(out, run, kept):
+        if is_done(out, run, rows):
             progress.skipped.append(run.name)
-            where = "" if is_done(out, run) else f" (kept in {kept})"
+            where = "" if is_done(out, run) else f" (in {Path(results) / LEDGER})"
             echo(f"{run.name}: completed earlier{where}, skipped")
             continue
         kind = scene_to_toml(warm_up_scene(run.scene))
@@ -714,10 +725,8 @@ def run_sweep(
         signum = interrupt.requested()
         if signum and (cost is None or cost["status"] != "completed"):
             echo(f"{run.name}: stopped by {interrupt.name(signum)}")
-            break  # a run that completed as the signal came is kept below, as any other
+            break  # a run that completed as the signal came counts as any other
         progress.ran.append(run.name)
-        if kept is not None and cost is not None:
-            keep_run(out, kept, run)
         if cost is not None and cost["status"] == "completed":
             echo(
                 f"{run.name}: completed in {cost['wall_s']:.1f} s, "

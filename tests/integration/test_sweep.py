@@ -22,9 +22,11 @@ from mpi4py import MPI
 
 from conftest import VENV_BIN, mpirun, ours
 from sphere_triax import cli
+from sphere_triax.analysis.front import RunResult, build_front, pareto_mask, reference_for
+from sphere_triax.analysis.front_report import plot_front
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
-from sphere_triax.front import RunResult, build_front, pareto_mask, plot_front, reference_for
-from sphere_triax.sweep import KEPT, SweepError, load_sweep, point_name, select
+from sphere_triax.runs.ledger import LEDGER, read_ledger, row_scene
+from sphere_triax.sweep import SweepError, load_sweep, point_name, select
 
 serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own processes")
 
@@ -153,23 +155,29 @@ def test_parts_and_rerun_skip_finished_runs(sweep_dir, capsys):
 
 
 @serial_only
-def test_the_kept_runs_rebuild_the_front_without_the_run_folders(sweep_dir, tmp_path, capsys):
-    """--results keeps each finished run's small files (sweep.KEPT), byte for byte, in
-    RESULTS/runs/POINT/LOADING; a sweep into a new, empty DIR with (a copy of) that RESULTS
-    runs nothing and writes the same table and rows: the committed results are enough to go
-    on from. A run whose kept scene differs is run again."""
+def test_the_ledger_rebuilds_the_front_without_the_run_folders(sweep_dir, tmp_path, capsys):
+    """--results writes one ledger row per finished run into RESULTS/ledger.jsonl: its
+    scene (equal to the run folder's), the forces at the checked strains (equal to
+    curves.csv's, hand-read here) and the cost (equal to sweep.json's); a sweep into a new,
+    empty DIR with (a copy of) that RESULTS runs nothing and writes the same table and rows:
+    the committed ledger is enough to go on from. A row of another scene is run again."""
     import shutil
 
+    from sphere_triax.scene import load_scene
+
     out, results = sweep_dir["out"], sweep_dir["results"]
+    rows = read_ledger(results / LEDGER)
+    assert sorted(rows) == sorted(f"{p}/{lo}" for p in POINTS for lo in LOADINGS)
     for point in POINTS:
-        for loading in LOADINGS.values():
-            run, copy = out / "runs" / point / loading, results / "runs" / point / loading
-            names = sorted(p.name for p in copy.iterdir())
-            assert names == sorted(n for n in KEPT if (run / n).exists()), names
-            assert {"scene.toml", "run.json", "sweep.json", "curves.csv"} <= set(names)
-            for n in names:
-                assert (copy / n).read_bytes() == (run / n).read_bytes(), (point, loading, n)
-    assert not list(results.glob("runs/*/.*")), "a temporary folder was left"
+        for loading, folder in LOADINGS.items():
+            row, run = rows[f"{point}/{loading}"], out / "runs" / point / folder
+            assert row_scene(row) == load_scene(run / "scene.toml")
+            forces = _at(_curves(out, point, loading), ("F_x", "F_y", "F_z"))
+            assert np.array_equal(np.array(row["forces"], float), forces), (point, loading)
+            cost = json.loads((run / "sweep.json").read_text())
+            assert all(cost[k] == v for k, v in row["cost"].items()), (point, loading)
+            assert "files" not in row  # only the [fit] runs keep their files
+    assert (results / LEDGER).stat().st_size < 4 * 2000, "a row is about 1.5 kB"
     kept = tmp_path / "results"
     shutil.copytree(results, kept)
     new = tmp_path / "new_out"
@@ -178,6 +186,7 @@ def test_the_kept_runs_rebuild_the_front_without_the_run_folders(sweep_dir, tmp_
     assert code == 0, stdout
     assert "sweep: 0 runs made, 4 done earlier" in stdout and "warm-up" not in stdout
     assert not (new / "runs").exists()  # nothing ran into the new DIR
+    assert read_ledger(kept / LEDGER) == rows  # and the ledger is left as it was
     before = json.loads((out / "front.json").read_text())
     after = json.loads((new / "front.json").read_text())
     assert after["references"] == before["references"]
@@ -190,9 +199,14 @@ def test_the_kept_runs_rebuild_the_front_without_the_run_folders(sweep_dir, tmp_
         md_new = _md_rows((new / "front.md").read_text(), loading)
         md_old = _md_rows((out / "front.md").read_text(), loading)
         assert all(md_new[p] == md_old[p] for p in POINTS), loading
-    # a kept run of another scene is not that run: the sweep would run it again
-    scene = kept / "runs" / "fine" / "uniaxial" / "scene.toml"
-    scene.write_text(scene.read_text().replace("yield_stress = 100.0", "yield_stress = 150.0"))
+    # a row of another scene is not that run: the sweep would run it again
+    text = (kept / LEDGER).read_text()
+    row = rows["fine/uniaxial"]
+    other = json.loads(json.dumps(row))
+    other["scene"]["material"]["yield_stress"] = 150.0
+    line = json.dumps(row, separators=(",", ":"))
+    assert line in text
+    (kept / LEDGER).write_text(text.replace(line, json.dumps(other, separators=(",", ":"))))
     code, stdout, _ = _main(capsys, sweep_dir["root"] / "tiny.toml", "--out", new,
                             "--results", kept, "--dry-run")  # fmt: skip
     assert code == 0
@@ -417,7 +431,7 @@ def _synthetic(sweep, missing=()):
 def test_reference_averages_walls_of_equal_rate(tmp_path):
     """1:1:1's reference is the mean of its three walls, 1:1:0.5's of x and y only (z is its
     own); the spread before averaging is named."""
-    from sphere_triax.front import equal_rate_groups, symmetrised
+    from sphere_triax.analysis.front_reference import equal_rate_groups, symmetrised
 
     text = SYNTH.replace(
         'uniaxial = {rates = [0.0, 0.0, 1.0], walls = ["z"]}',
@@ -474,7 +488,8 @@ def test_step_series_observed_order(tmp_path):
     is no plain run) give the order p at every strain, and the differences
     F(h) - F(h/2) = -c (h^p - (h/2)^p) F* over F_ref, derived here by hand; a cutback is
     shown per run; front.md gets its own section."""
-    from sphere_triax.front import series_markdown, step_series
+    from sphere_triax.analysis.front_reference import step_series
+    from sphere_triax.analysis.front_report import series_markdown
 
     # a coarsest step that nests with nothing (0.02: 2 sub-steps per interval, 0.01: 3)
     extra = '[[point]]\n"mesh.size" = 0.05\n"stepping.max_strain_increment" = 0.02\n'
@@ -791,38 +806,58 @@ def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, 
         assert is_done(out, run) is not done, (key, value, RUN_FORMAT)
 
 
-def test_a_stopped_run_does_not_replace_a_kept_completed_one(tmp_path):
-    """keep_run: a run that stopped in DIR leaves the completed copy in RESULTS as it was;
-    a completed one replaces it, as a whole, with no temporary folder left; the same files
-    again leave it untouched."""
+def test_a_stopped_run_does_not_replace_a_completed_row(tmp_path):
+    """keep_runs: a run that stopped in DIR leaves the completed row in the ledger as it
+    was (and the run counts as done); a completed one replaces it; the same run again
+    leaves the file untouched. A [fit] run's row keeps its files, which restore writes back
+    byte for byte."""
+    from sphere_triax.runs.ledger import restore
     from sphere_triax.scene import scene_to_toml
-    from sphere_triax.sweep import is_done, keep_run
+    from sphere_triax.sweep import is_done, keep_runs
 
     (tmp_path / "s.toml").write_text(GOOD)
-    (run,) = load_sweep(tmp_path / "s.toml").runs
+    sweep = load_sweep(tmp_path / "s.toml")
+    (run,) = sweep.runs
     text = scene_to_toml(run.scene)
 
-    def write(root, status, curves):
-        folder = root / run.folder
+    def write(status, force):
+        folder = tmp_path / "out" / run.folder
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "scene.toml").write_text(text)
-        (folder / "run.json").write_text(json.dumps({"status": status}))
-        (folder / "sweep.json").write_text(json.dumps({"scene": text, "status": status}))
-        (folder / "curves.csv").write_text(curves)
+        (folder / "run.json").write_text(json.dumps({"status": status, "git_sha": "abc"}))
+        cost = {"scene": text, "status": status, "message": status, "wall_s": 1.5}
+        (folder / "sweep.json").write_text(json.dumps(cost))
+        lines = ["strain,F_x,F_y,F_z"] + [f"{e},0,0,{force * e}" for e in sweep.strains]
+        (folder / "curves.csv").write_text("\n".join(lines) + "\n")
 
     out, kept = tmp_path / "out", tmp_path / "kept"
-    write(kept, "completed", "kept\n")
-    write(out, "stopped", "stopped\n")
-    assert not keep_run(out, kept, run)
-    assert (kept / run.folder / "curves.csv").read_text() == "kept\n"
-    assert is_done(out, run, kept) and not is_done(out, run)
-    write(out, "completed", "new\n")
-    assert keep_run(out, kept, run)
-    assert (kept / run.folder / "curves.csv").read_text() == "new\n"
-    before = (kept / run.folder / "curves.csv").stat().st_ino  # a copy would be a new file
-    assert keep_run(out, kept, run)  # the same files again: the kept copy is not rewritten
-    assert (kept / run.folder / "curves.csv").stat().st_ino == before
-    assert not [p.name for p in (kept / run.folder).parent.iterdir() if p.name.startswith(".")]
+    ledger = kept / LEDGER
+    write("completed", 100.0)
+    assert keep_runs(sweep, out, kept) == 1
+    (row,) = read_ledger(ledger).values()
+    assert row["cost"] == {"status": "completed", "message": "completed", "wall_s": 1.5}
+    assert [f[2] for f in row["forces"]] == [100.0 * e for e in sweep.strains]
+    write("stopped", 50.0)
+    assert keep_runs(sweep, out, kept) == 0
+    assert read_ledger(ledger) == {run.name: row}
+    rows = read_ledger(ledger)
+    assert is_done(out, run, rows) and not is_done(out, run)
+    write("completed", 200.0)
+    assert keep_runs(sweep, out, kept) == 1
+    (row,) = read_ledger(ledger).values()
+    assert [f[2] for f in row["forces"]] == [200.0 * e for e in sweep.strains]
+    before = ledger.stat().st_mtime_ns, ledger.stat().st_ino
+    assert keep_runs(sweep, out, kept) == 0  # the same run again: the file is not rewritten
+    assert (ledger.stat().st_mtime_ns, ledger.stat().st_ino) == before
+    assert not [p.name for p in kept.iterdir() if p.name != LEDGER], "a temporary file was left"
+    from sphere_triax.runs.ledger import RunRecord, make_row
+
+    folder = out / run.folder
+    fit_row = make_row(RunRecord(run, {"status": "completed"}, folder=folder), keep_files=True)
+    assert restore(fit_row, tmp_path / "restored")
+    for name in ("scene.toml", "run.json", "curves.csv"):
+        assert (tmp_path / "restored" / name).read_bytes() == (folder / name).read_bytes()
+    assert not restore(row, tmp_path / "nothing") and not (tmp_path / "nothing").exists()
 
 
 def test_the_real_front_file_loads():
@@ -830,7 +865,7 @@ def test_the_real_front_file_loads():
     measures, no note on an old key name, and a reference pair whose sub-steps nest exactly
     (ratio 2 in each interval)."""
     from conftest import REPO
-    from sphere_triax.front import substep_counts
+    from sphere_triax.analysis.front_reference import substep_counts
 
     sweep = load_sweep(REPO / "benchmarks" / "front.toml")
     assert sweep.notes == ()
@@ -865,7 +900,8 @@ def test_a_stopped_run_shows_no_per_iteration_cost():
     errors at the strains it reached are shown, the others are n/a."""
     from types import SimpleNamespace
 
-    from sphere_triax.front import Reference, _fe_row
+    from sphere_triax.analysis.front import _fe_row
+    from sphere_triax.analysis.front_reference import Reference
     from sphere_triax.scene import scene_from_dict
 
     scene = scene_from_dict({"loading": {"rates": [1.0, 1.0, 1.0]}})
@@ -937,7 +973,8 @@ def test_sigterm_to_a_sweep_stops_its_run_too(tmp_path):
 def test_the_fit_table_front_md_names_is_copied_with_the_front(tmp_path):
     """front.md points at fit/table1/table1.md: with --results, it goes there beside the
     front (the large table1.json does not), and only once the fit has written it."""
-    from sphere_triax.front import FIT_TABLE, OUTPUTS, copy_outputs
+    from sphere_triax.analysis.front import FIT_TABLE
+    from sphere_triax.analysis.front_report import OUTPUTS, copy_outputs
 
     out, results = tmp_path / "out", tmp_path / "results"
     out.mkdir()
