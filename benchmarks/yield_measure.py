@@ -3,7 +3,8 @@
     .venv/bin/mpirun -n 2 .venv/bin/python benchmarks/yield_measure.py [PRESET] [OUT]
     (defaults: ci, results/yield_measure)
 
-Runs the Table 1 matrix of the preset (python/sphere_triax/study.py) once per measure,
+Runs the Table 1 matrix of the preset (python/sphere_triax/presets/; its 16 triaxial runs)
+once per measure,
 skipping runs already completed in OUT, fits H per material for each, and appends the
 table (H, RMS, relative change Cauchy vs Kirchhoff, the paper's H) to
 benchmarks/results/yield_measure.md with the machine, the command and the date.
@@ -22,9 +23,10 @@ from mpi4py import MPI
 
 from sphere_triax import compat  # noqa: F401  (dolfinx_solver before petsc4py)
 from sphere_triax.analysis.table1 import PAPER_TABLE1, table1
+from sphere_triax.batch import folder_state
 from sphere_triax.files import atomic_append_text
 from sphere_triax.simulation import simulate
-from sphere_triax.study import is_done, study_scenes
+from sphere_triax.study import load_preset
 
 RESULTS = Path(__file__).parent / "results" / "yield_measure.md"
 
@@ -37,11 +39,12 @@ def main():
     for measure in ("kirchhoff", "cauchy"):
         t0 = time.perf_counter()
         folders = []
-        for name, scene in study_scenes(preset).items():
+        triaxial = [r for r in load_preset(preset).runs if r.scene.loading.walls == ("x", "y", "z")]
+        for name, scene in ((r.name, r.scene) for r in triaxial):
             material = dataclasses.replace(scene.material, yield_measure=measure)
             scene = dataclasses.replace(scene, material=material)
             folder = out / measure / name
-            if not is_done(folder, scene):
+            if folder_state(folder, scene) != "done":
                 if comm.rank == 0 and folder.exists():
                     for f in folder.rglob("*"):
                         if f.is_file():

@@ -19,19 +19,16 @@ none) and runs the pending ones; the failed ones only with ``--retry-failed``.
 ``DIR/batch.lock`` (POSIX record locks) keeps two batches, or a batch and SLURM tasks, from
 running the same jobs at once, so a job found ``running`` in the manifest is known to have
 been killed (SIGKILL). DOLFINx is imported only to run jobs: reading, checking and planning
-a batch is pure Python. ``study PRESET`` runs the Table 1 matrix the same way
-(:func:`batch_of_scenes`: jobs made in Python). World rank 0 reports the jobs
+a batch is pure Python. A batch file is a spec (runs/spec.py); ``study PRESET`` runs the
+preset's spec the same way. World rank 0 reports the jobs
 (progress.JobsProgress): a line per start and end, and a bar on a terminal.
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import fcntl
 import gc
-import hashlib
-import itertools
 import json
 import os
 import re
@@ -47,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from sphere_triax import interrupt
-from sphere_triax.files import atomic_write_text, read_toml, umask_mode
+from sphere_triax.files import atomic_write_text, umask_mode
 from sphere_triax.progress import JobsProgress
 from sphere_triax.run_folder import (
     RunFolderError,
@@ -56,26 +53,15 @@ from sphere_triax.run_folder import (
     existing_results,
     recorded_scene,
 )
-from sphere_triax.scene import (
-    SECTION_TYPES,
-    SECTIONS,
-    Scene,
-    SceneError,
-    check_petsc_option_name,
-    load_scene,
-    migrate,
-    renamed_key,
-    scene_from_dict,
-)
+from sphere_triax.runs.overrides import SpecError
+from sphere_triax.runs.spec import Run, Spec, load_spec, spec_of_scenes
+from sphere_triax.scene import Scene, SceneError
 
-BATCH_KEYS = ("base", "scenes", "ranks_per_job", "matrix")
 MANIFEST = "manifest.json"
 MANIFEST_LOCK = "manifest.lock"  # flock: one read-modify-write of the manifest at a time
 RUN_LOCK = "batch.lock"  # lockf: byte 0 the whole batch, byte i + 1 job i
 RESERVED = (MANIFEST, MANIFEST_LOCK, RUN_LOCK)
 STATUSES = ("pending", "running", "done", "failed", "interrupted")
-MAX_JOBS = 10_000
-MAX_NAME = 150  # characters of a job folder name (file systems allow 255 bytes)
 #: How long the ranks of a group wait for each other after one of them raised: a rank
 #: still in a collective call of the job by then never comes, and every process is ended.
 AGREE_TIMEOUT_S = 30.0
@@ -86,222 +72,21 @@ JIT_WAIT_S = 600
 TAG_REQUEST, TAG_REPLY = 71, 72
 
 
-class BatchError(ValueError):
-    """A user error in a batch (file, matrix, folder): one line naming it."""
-
-
-# ------------------------------------------------------------------------------ the batch
-@dataclass(frozen=True)
-class Job:
-    index: int
-    name: str  # also its folder under --out
-    scene_file: Path | None  # absolute; None for a scene made in Python (study)
-    # dotted scene key -> value, as given in the matrix (an old key name too: the job's
-    # name, and so its folder, is made of these)
-    overrides: dict[str, Any]
-    scene: Scene
-
-
-@dataclass(frozen=True)
-class Batch:
-    path: Path | None  # the batch file, absolute; None for jobs made in Python (study)
-    ranks_per_job: int
-    jobs: tuple[Job, ...]
-    #: one line per scene key given under an old name or removed (scene.migrate), once each
-    notes: tuple[str, ...] = ()
-
-
-def _read_toml(path: Path, what: str) -> dict:
-    return read_toml(path, what, BatchError)
-
-
-def _flatten(table: dict, prefix: str = ""):
-    """``[matrix.material]`` tables and quoted ``"material.yield_stress"`` keys alike."""
-    for key, value in table.items():
-        if isinstance(value, dict):
-            yield from _flatten(value, f"{prefix}{key}.")
-        else:
-            yield f"{prefix}{key}", value
-
-
-def _field_type(where: str, key: str) -> str:
-    """The declared type of the scene key ``key`` (``newton.petsc_options.NAME`` too)."""
-    parts = key.split(".")
-    if parts[0] not in SECTIONS:
-        raise BatchError(
-            f"{where}: {parts[0]!r} is not a scene section (known: {', '.join(SECTIONS)})"
-        )
-    if len(parts) < 2:
-        raise BatchError(f"{where}: give a dotted scene key such as {parts[0]}.KEY")
-    fields = {f.name: f for f in dataclasses.fields(SECTION_TYPES[parts[0]])}
-    if parts[1] not in fields:
-        raise BatchError(
-            f"{where}: {parts[1]!r} is not a key of [{parts[0]}] (known: {', '.join(fields)})"
-        )
-    annotation = str(fields[parts[1]].type)
-    if parts[1] == "petsc_options" and len(parts) == 3:
-        try:
-            check_petsc_option_name(parts[2], where)
-        except SceneError as e:
-            raise BatchError(str(e)) from None
-        return "str"
-    if len(parts) != 2:
-        raise BatchError(f"{where}: not a scene key ({parts[0]}.{parts[1]} has no sub-keys)")
-    return annotation
-
-
-def _value_text(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        short = f"{v:g}"
-        return short if float(short) == v else repr(v)
-    if isinstance(v, list):
-        return "-".join(_value_text(x) for x in v)
-    if isinstance(v, dict):
-        return "+".join(f"{k}-{_value_text(x)}" for k, x in v.items())
-    return str(v)
-
-
-def job_name(stem: str | None, overrides: dict[str, Any]) -> str:
-    """A folder name that says what the job varies, e.g.
-    ``material.yield_stress=200_loading.rates=1-1-0.5``; only ``[A-Za-z0-9._=+-]`` kept, and
-    a long one cut and completed with a hash of the whole, so that names stay unique."""
-    parts = ([stem] if stem else []) + [f"{k}={_value_text(v)}" for k, v in overrides.items()]
-    text = "_".join(parts)
-    name = re.sub(r"[^A-Za-z0-9._=+-]+", "_", text)
-    name = re.sub(r"^[.-]", "_", name)
-    if len(name) > MAX_NAME:
-        digest = hashlib.sha1(text.encode()).hexdigest()[:10]
-        name = f"{name[: MAX_NAME - 11]}_{digest}"
-    return name
-
-
-def _scene_files(path: Path, data: dict) -> list[tuple[Path, str | None]]:
-    """(scene file, its name stem or None) for ``base`` or each of ``scenes``."""
-    if "base" in data and "scenes" in data:
-        raise BatchError(f"{path}: give base (one scene and a matrix) or scenes, not both")
-    if "base" in data:
-        base = data["base"]
-        if not isinstance(base, str) or not base:
-            raise BatchError(f"{path}: base: must be the path of a scene file (a string)")
-        return [(path.parent / base, None)]
-    if "scenes" not in data:
-        raise BatchError(f'{path}: no scenes: give base = "scene.toml" or scenes = [...]')
-    scenes = data["scenes"]
-    if not isinstance(scenes, list) or not scenes:
-        raise BatchError(f"{path}: scenes: must be a non-empty list of scene files")
-    if not all(isinstance(s, str) and s for s in scenes):
-        raise BatchError(f"{path}: scenes: every entry must be a scene file path (a string)")
-    return [(path.parent / s, Path(s).stem) for s in scenes]
-
-
-def _renamed(where: str, key: str, values: list) -> tuple[str | None, str | None]:
-    """scene.renamed_key of a matrix key, checked with each of its values: the key to set
-    (None: a removed key, left out) and the note, if any."""
-    try:
-        found = [renamed_key(key, v) for v in values]
-    except SceneError as e:
-        raise BatchError(f"{where}: {e}") from None
-    return found[0]
-
-
-def _matrix(path: Path, data: dict) -> tuple[dict[str, list], dict[str, str | None], list[str]]:
-    """The matrix as given, the scene key each of its keys sets (None: a removed key, set
-    nowhere) and the notes on keys given under an old name or removed."""
-    if "matrix" not in data:
-        if "base" in data:
-            raise BatchError(f"{path}: base needs a [matrix] of scene keys to vary")
-        return {}, {}, []
-    if not isinstance(data["matrix"], dict):
-        raise BatchError(f"{path}: matrix: must be a table of scene keys to lists of values")
-    matrix = dict(_flatten(data["matrix"]))
-    if not matrix:
-        raise BatchError(f"{path}: [matrix] is empty: give scene keys to vary")
-    applied: dict[str, str | None] = {}
-    notes = []
-    for key, values in matrix.items():
-        where = f'{path}: matrix "{key}"'
-        if not isinstance(values, list) or not values:
-            raise BatchError(f"{where}: must be a non-empty list of values (one job each)")
-        new_key, note = _renamed(where, key, values)
-        if note:
-            notes.append(note)
-        twice = [k for k, v in applied.items() if new_key is not None and v == new_key]
-        if twice:
-            raise BatchError(f'{where}: the same scene key as matrix "{twice[0]}": give it once')
-        applied[key] = new_key
-        if new_key is None:
-            continue
-        annotation = _field_type(where, new_key)
-        if annotation.startswith("tuple") and not all(isinstance(v, list) for v in values):
-            raise BatchError(
-                f"{where}: each value is one job's {key}, a list itself: write a list of "
-                "lists, e.g. [[1.0, 1.0, 1.0], [1.0, 1.0, 0.5]]"
-            )
-        texts = [_value_text(v) for v in values]
-        twice = sorted({t for t in texts if texts.count(t) > 1})
-        if twice:
-            raise BatchError(f"{where}: lists the value {twice[0]} twice")
-    count = 1
-    for values in matrix.values():
-        count *= len(values)
-    if count > MAX_JOBS:
-        raise BatchError(f"{path}: the matrix makes {count} jobs, at most {MAX_JOBS}")
-    return matrix, applied, notes
-
-
-def _set(data: dict, key: str, value: Any) -> None:
-    *tables, last = key.split(".")
-    node = data
-    for t in tables:
-        node = node.setdefault(t, {})
-    node[last] = copy.deepcopy(value)
+#: A batch is a spec (runs/spec.py); its jobs are the spec's runs, by index.
+Batch, Job, BatchError = Spec, Run, SpecError
 
 
 def load_batch(path: str | Path) -> Batch:
-    """Read and check a batch file and every job's scene; every failure is a BatchError."""
-    path = Path(path)
-    data = _read_toml(path, "batch file")
-    unknown = [k for k in data if k not in BATCH_KEYS]
-    if unknown:
-        raise BatchError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(BATCH_KEYS)})")
-    ranks = data.get("ranks_per_job", 1)
-    if isinstance(ranks, bool) or not isinstance(ranks, int) or not 1 <= ranks <= 100_000:
-        raise BatchError(f"{path}: ranks_per_job: must be an integer >= 1, got {ranks!r}")
-    files = _scene_files(path, data)
-    matrix, applied, notes = _matrix(path, data)
-    jobs: list[Job] = []
-    seen: dict[str, str] = {}
-    for scene_file, stem in files:
-        try:
-            load_scene(scene_file, notes)  # its own one-line errors (missing, bad key ...)
-        except SceneError as e:
-            text = str(e) if str(e).startswith(str(scene_file)) else f"{scene_file}: {e}"
-            raise BatchError(f"{path}: {text}") from None
-        # valid: load_scene read it; in today's sections, so that the matrix overrides it
-        raw = migrate(read_toml(scene_file, "scene file", BatchError))[0]
-        for values in itertools.product(*matrix.values()):
-            overrides = dict(zip(matrix, values, strict=True))
-            name = job_name(stem, overrides)
-            where = f"{scene_file} with {overrides}" if overrides else str(scene_file)
-            if name in seen or name in RESERVED:
-                other = seen.get(name, "a file of the batch's")
-                raise BatchError(
-                    f"{path}: jobs {other} and {where} would share the folder {name}: "
-                    "give the scene files different names"
-                )
-            seen[name] = where
-            data_job = copy.deepcopy(raw)
-            for key, value in overrides.items():
-                if applied[key] is not None:
-                    _set(data_job, applied[key], value)
-            try:
-                scene = scene_from_dict(data_job)
-            except SceneError as e:
-                raise BatchError(f"{path}: job {name}: {e}") from None
-            jobs.append(Job(len(jobs), name, scene_file.resolve(), overrides, scene))
-    return Batch(path.resolve(), ranks, tuple(jobs), tuple(dict.fromkeys(notes)))
+    """Read and check a batch file (a spec) and every job's scene; every failure is a
+    BatchError."""
+    batch = load_spec(path, what="batch file")
+    for job in batch.jobs:
+        if str(job.folder) in RESERVED:
+            raise BatchError(
+                f"{batch.path}: job {job.name} would use the folder {job.folder}, a file of "
+                "the batch's: give the scene files different names"
+            )
+    return batch
 
 
 # ---------------------------------------------------------------------- folders and locks
@@ -310,10 +95,9 @@ def _count(n: int, word: str) -> str:
 
 
 def batch_of_scenes(scenes: dict[str, Scene], ranks_per_job: int = 1) -> Batch:
-    """Jobs from scenes made in Python, keyed by folder name (the study matrix, whose final
-    strains come from the model): then :func:`plan_batch` and :func:`run` as for a batch file."""
-    jobs = (Job(i, name, None, {}, scene) for i, (name, scene) in enumerate(scenes.items()))
-    return Batch(None, ranks_per_job, tuple(jobs))
+    """Jobs from scenes made in Python, keyed by folder name: then :func:`plan_batch` and
+    :func:`run` as for a batch file."""
+    return spec_of_scenes(scenes, ranks_per_job)
 
 
 def _now() -> str:
@@ -401,7 +185,7 @@ def _fresh_entry(job: Job) -> dict:
     return {
         "index": job.index,
         "name": job.name,
-        "folder": job.name,
+        "folder": str(job.folder),
         "scene_file": job.scene_file and str(job.scene_file),
         "overrides": job.overrides,
         "status": "pending",
@@ -427,7 +211,7 @@ def write_manifest(out: Path, batch: Batch, patch: dict[str, dict]) -> None:
         jobs = []
         for job in batch.jobs:
             entry = entries.get(job.name) or _fresh_entry(job)
-            entry.update(index=job.index, folder=job.name, overrides=job.overrides)
+            entry.update(index=job.index, folder=str(job.folder), overrides=job.overrides)
             entry["scene_file"] = job.scene_file and str(job.scene_file)
             jobs.append(entry)
         doc = {
@@ -471,7 +255,7 @@ def _reconcile(batch: Batch, out: Path, indices, retry_failed: bool):
     for i in indices:
         job = batch.jobs[i]
         entry = copy.deepcopy(old.get(job.name)) or _fresh_entry(job)
-        folder = out / job.name
+        folder = out / job.folder
         state = folder_state(folder, job.scene)
         if state == "done":
             if entry["status"] != "done":
@@ -502,7 +286,7 @@ def _check_folders(batch: Batch, out: Path, indices) -> None:
         raise BatchError(f"--out {out}: exists and is not a folder")
     for i in indices:
         job = batch.jobs[i]
-        folder = out / job.name
+        folder = out / job.folder
         if folder.exists() and not folder.is_dir():
             raise BatchError(f"{folder}: exists and is not a folder (job {job.name})")
         if folder_state(folder, job.scene) == "other":
@@ -798,7 +582,7 @@ def _run_job(job: Job, out: Path, world, sub, guard) -> dict:
     from sphere_triax.simulation import simulate  # noqa: PLC0415
 
     t0 = time.perf_counter()
-    folder = out / job.name
+    folder = out / job.folder
     status, reason, error, signum = "failed", None, None, 0
     resume = False  # an interrupted or killed run with a checkpoint continues from it
     if sub.rank == 0:

@@ -115,7 +115,9 @@ def _parser() -> argparse.ArgumentParser:
         "study", help="the Table 1 matrix at a preset, then fit; or a sweep file: the front"
     )
     study.add_argument(
-        "preset", metavar="PRESET|SWEEP.toml", help="ci, reference, paper, or a sweep file"
+        "preset",
+        metavar="PRESET|SPEC.toml",
+        help="ci, reference, paper, or a spec file (with [loadings]: a sweep and its front)",
     )
     study.add_argument("--out", type=Path, required=True)
     study.add_argument("--quiet", "-q", action="store_true", help="no per-run lines or bar")
@@ -124,9 +126,10 @@ def _parser() -> argparse.ArgumentParser:
     preset.add_argument(
         "--ranks-per-job",
         type=int,
-        default=1,
+        default=None,
         metavar="R",
-        help="MPI processes per run: mpirun -n N runs N / R at once (default 1)",
+        help="MPI processes per run: mpirun -n N runs N / R at once (default: the spec's "
+        "ranks_per_job, 1)",
     )
     preset.add_argument("--retry-failed", action="store_true", help="run the failed runs again")
     sweep = study.add_argument_group("sweep files only")
@@ -331,33 +334,42 @@ def _fit_command(args, comm) -> int:
 
 
 def _study(args, comm) -> int:
+    """A preset or a spec without [loadings]: batch jobs, then the fit; a spec with
+    [loadings] (a sweep): one process per run, then the front."""
+    from sphere_triax.runs.spec import load_spec
     from sphere_triax.study import PRESETS
 
-    if args.preset in PRESETS:
+    if args.preset not in PRESETS and not args.preset.endswith(".toml"):
+        raise UsageError(
+            f"study {args.preset}: neither a preset ({', '.join(PRESETS)}) nor a .toml spec file"
+        )
+    if args.preset not in PRESETS and load_spec(args.preset, what="study file").loadings:
         given = {
-            "--only": args.only,
-            "--part": args.part,
-            "--results": args.results,
-            "--np": args.np != 1,
-            "--dry-run": args.dry_run,
-            "--no-warm-up": args.no_warm_up,
+            "--ranks-per-job": args.ranks_per_job is not None,
+            "--retry-failed": args.retry_failed,
         }
         misplaced = [k for k, v in given.items() if v]
         if misplaced:
-            raise UsageError(f"study {args.preset}: {', '.join(misplaced)}: only for a sweep file")
-        return _study_preset(args, comm)
-    if args.preset.endswith(".toml"):
-        given = {"--ranks-per-job": args.ranks_per_job != 1, "--retry-failed": args.retry_failed}
-        misplaced = [k for k, v in given.items() if v]
-        if misplaced:
             raise UsageError(
-                f"study {args.preset}: {', '.join(misplaced)}: only for a preset "
-                "(a sweep runs each run as a process of its own: --np)"
+                f"study {args.preset}: {', '.join(misplaced)}: only for a preset or a spec "
+                "without [loadings] (a sweep runs each run as a process of its own: --np)"
             )
         return _sweep(args, comm)
-    raise UsageError(
-        f"study {args.preset}: neither a preset ({', '.join(PRESETS)}) nor a .toml sweep file"
-    )
+    given = {
+        "--only": args.only,
+        "--part": args.part,
+        "--results": args.results,
+        "--np": args.np != 1,
+        "--dry-run": args.dry_run,
+        "--no-warm-up": args.no_warm_up,
+    }
+    misplaced = [k for k, v in given.items() if v]
+    if misplaced:
+        raise UsageError(
+            f"study {args.preset}: {', '.join(misplaced)}: only for a sweep file (a spec "
+            "with [loadings])"
+        )
+    return _study_preset(args, comm)
 
 
 def _estimated_seconds(scene) -> float:
@@ -375,7 +387,8 @@ def _estimated_seconds(scene) -> float:
 def _prepare_sweep(args):
     from sphere_triax.estimate import estimate, physical_memory_mb
     from sphere_triax.run_folder import check_writable
-    from sphere_triax.sweep import load_sweep, mpirun_command, select
+    from sphere_triax.runs.spec import select
+    from sphere_triax.sweep import load_sweep, mpirun_command
 
     if args.np < 1:
         raise UsageError(f"--np {args.np}: must be >= 1")
@@ -466,12 +479,18 @@ def _study_preset(args, comm) -> int:
     from mpi4py import MPI
 
     from sphere_triax import batch
-    from sphere_triax.study import preset_scenes
+    from sphere_triax.runs.spec import load_spec
+    from sphere_triax.study import PRESETS, load_preset
 
     where = f"study {args.preset}"
 
     def prepare():
-        ranks = args.ranks_per_job
+        if args.preset in PRESETS:
+            spec = load_preset(args.preset)
+        else:
+            spec = load_spec(args.preset, what="study file")
+        _print_notes(spec.notes)
+        ranks = spec.ranks_per_job if args.ranks_per_job is None else args.ranks_per_job
         if ranks < 1:
             raise UsageError(f"{where}: --ranks-per-job {ranks}: must be >= 1")
         if comm.size % ranks:
@@ -479,10 +498,9 @@ def _study_preset(args, comm) -> int:
                 f"{where}: --ranks-per-job {ranks} does not divide the {comm.size} MPI "
                 f"processes: start a multiple of {ranks} (mpirun -n {ranks}, ...)"
             )
-        jobs = batch.batch_of_scenes(preset_scenes(args.preset), ranks)
         try:
             return batch.plan_batch(
-                jobs,
+                dataclasses.replace(spec, ranks_per_job=ranks),
                 args.out,
                 comm.size,
                 where=where,

@@ -20,9 +20,12 @@ The sweep file (benchmarks/front.toml is the real one)::
     [[grid]]                       # every combination of its axes; "a,b" zips two keys
     "mesh.size,mesh.pole_size" = [[0.1, 0.025], [0.08, 0.02]]
     "stepping.max_strain_increment" = [0.01, 0.005]
-    [fit]                          # optional: H over the four Table 1 loadings (study.py)
+    [fit]                          # optional: H over the four Table 1 loadings
     point = "NAME"                 # at this point's settings, into DIR/fit/ (--only fit)
     strain_step = 0.01             # reported strain increment of those runs
+    final_strains = {"1:1:1" = 0.2, "1:1:0.5" = 0.22, "1:0.5:0.5" = 0.28, "1:1:0.25" = 0.23}
+
+The format is the one spec format of runs/spec.py (a spec with [loadings]).
 
 Each (point, loading) runs in a process of its own (``python -m sphere_triax.sweep
 FOLDER``, under ``mpirun -n N`` with ``--np N``) into DIR/runs/POINT/LOADING/, a standard
@@ -46,16 +49,12 @@ This module never imports DOLFINx outside the worker.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import datetime
-import itertools
 import json
 import logging
-import math
 import os
 import platform
-import re
 import shutil
 import signal
 import subprocess
@@ -67,7 +66,7 @@ from pathlib import Path
 from typing import Any
 
 from sphere_triax import interrupt
-from sphere_triax.files import atomic_write_text, read_toml
+from sphere_triax.files import atomic_write_text
 from sphere_triax.run_folder import recorded_scene, run_format
 from sphere_triax.runs.ledger import (
     LEDGER,
@@ -79,438 +78,30 @@ from sphere_triax.runs.ledger import (
     record_from_row,
     write_ledger,
 )
+from sphere_triax.runs.overrides import SpecError
+from sphere_triax.runs.spec import (
+    FIT_POINT,
+    Run,
+    Spec,
+    load_spec,
+)
 from sphere_triax.scene import (
-    MOVED_KEYS,
-    OLD_SECTIONS,
-    SECTIONS,
     Scene,
     SceneError,
     load_scene,
-    migrate,
     recorded_scene_from_text,
-    renamed_key,
     scene_from_dict,
     scene_to_toml,
 )
 
-CHECKED_STRAINS = (0.05, 0.10, 0.15)
+#: A sweep is a spec with [loadings]; its runs are the spec's runs.
+Sweep, SweepRun, SweepError = Spec, Run, SpecError
 INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
-TOP_KEYS = ("sweep", "base", "loadings", "point", "grid", "fit")
-FIT_KEYS = ("point", "strain_step")
-FIT_POINT = "fit"  # the point name of the Table 1 runs (reserved)
-SWEEP_KEYS = ("strains", "model_hardness", "reference")
-LOADING_KEYS = ("rates", "walls")
-MAX_RUNS = 10_000
-#: short names of the usual axes in derived point names (h0.08_de0.005); a key under its
-#: old name (scene.MOVED_KEYS) has its new name's
-SHORT = {
-    "mesh.size": "h",
-    "mesh.pole_size": "pole",
-    "mesh.pole_radius": "polerad",
-    "mesh.degree": "P",
-    "mesh.quadrature_degree": "q",
-    "mesh.symmetric": "sym",
-    "stepping.max_strain_increment": "de",
-    "stepping.richardson": "rich",
-    "constitutive.return_map": "",
-    "newton.linear_solver": "",
-    "contact.penalty_factor": "pen",
-    # removed keys (scene.REMOVED_KEYS), so that a file giving one with the behaviour that
-    # remains names its points as the runs kept under those names
-    "solver.constitutive_substeps": "sub",
-    "contact.augmented_lagrangian": "al",
-}
-_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}\Z")
-_LOADING_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9:._+-]{0,99}\Z")
-
-
-class SweepError(ValueError):
-    """A user error in a sweep file or a selection: one line naming the file and key."""
-
-
-@dataclass(frozen=True)
-class SweepRun:
-    """One (point, loading): its resolved scene and its folder (relative to --out)."""
-
-    point: str
-    loading: str
-    scene: Scene
-    folder: Path
-
-    @property
-    def name(self) -> str:
-        return f"{self.point}/{self.loading}"
-
-
-@dataclass(frozen=True)
-class Sweep:
-    path: Path
-    strains: tuple[float, ...]
-    loadings: dict[str, dict[str, Any]]
-    points: dict[str, dict[str, Any]]  # name -> overrides {"section.key": value}
-    runs: tuple[SweepRun, ...]  # point-major, in the file's order
-    model_hardness: float | None
-    reference: str | None
-    fit_point: str | None = None  # [fit] point: the Table 1 loadings at its settings
-    fit_runs: tuple[SweepRun, ...] = ()
-    base: dict[str, Any] = dataclasses.field(default_factory=dict)  # scene keys of every point
-    #: one line per scene key given under an old name or removed (scene.migrate), once each
-    notes: tuple[str, ...] = ()
-
-    def runs_of(self, loading: str) -> list[SweepRun]:
-        return [r for r in self.runs if r.loading == loading]
-
-
-# ------------------------------------------------------------------------------ reading
-def _read_toml(path: Path, what: str) -> dict[str, Any]:
-    return read_toml(path, what, SweepError)
-
-
-def _fail(path: Path, key: str, problem: str):
-    raise SweepError(f"{path}: {key}: {problem}")
-
-
-def _number(path, key, v, positive=True) -> float:
-    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 10**15:
-        _fail(path, key, "is too large")
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        _fail(path, key, f"must be a number, got {v!r}")
-    if positive and v <= 0:
-        _fail(path, key, f"must be > 0, got {v!r}")
-    return float(v)
-
-
-def _strains(path: Path, value: Any) -> tuple[float, ...]:
-    if not isinstance(value, list) or not value:
-        _fail(path, "sweep.strains", "must be a non-empty list of strains")
-    st = tuple(_number(path, f"sweep.strains[{i}]", v) for i, v in enumerate(value))
-    if any(b <= a for a, b in itertools.pairwise(st)) or st[-1] >= 1:
-        _fail(path, "sweep.strains", f"must increase strictly and stay below 1, got {list(st)}")
-    return st
-
-
-def _flatten(path: Path, where: str, table: dict[str, Any]) -> dict[str, Any]:
-    """Overrides as {"section.key": value}, keys as given; a nested [section] table is
-    accepted too."""
-    out: dict[str, Any] = {}
-    known = (*SECTIONS, *OLD_SECTIONS)
-    for key, value in table.items():
-        if "." not in key and key in known and isinstance(value, dict):
-            items = {f"{key}.{k}": v for k, v in value.items()}
-        else:
-            items = {key: value}
-        for k, v in items.items():
-            section, dot, name = k.partition(".")
-            if not dot or not name or section not in known:
-                _fail(
-                    path,
-                    f"{where}: {k}",
-                    f"write a scene key as section.key ({', '.join(SECTIONS)})",
-                )
-            if section == "loading":
-                _fail(path, f"{where}: {k}", "loadings are declared in [loadings]")
-            out[k] = v
-    return out
-
-
-def _value_text(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:g}"
-    if isinstance(v, list):
-        return "-".join(_value_text(x) for x in v)
-    return str(v)
-
-
-def point_name(overrides: dict[str, Any]) -> str:
-    """A folder name from the overrides, e.g. ``h0.08_de0.005``; ``base`` for none."""
-    parts = []
-    for key, value in overrides.items():
-        short = SHORT.get(MOVED_KEYS.get(key, key), key.split(".")[-1])
-        if isinstance(value, bool):
-            parts.append(short if value else f"no{short}")
-        else:
-            parts.append(f"{short}{_value_text(value)}")
-    return "_".join(parts) or "base"
-
-
-def _grid_points(path: Path, index: int, grid: Any) -> list[dict[str, Any]]:
-    where = f"grid[{index}]"
-    if not isinstance(grid, dict) or not grid:
-        _fail(path, where, 'must be a table of axes: "section.key" = [values]')
-    axes = []
-    for key, values in grid.items():
-        keys = [k.strip() for k in key.split(",")]
-        if not isinstance(values, list) or not values:
-            _fail(path, f"{where}: {key}", "must be a non-empty list of values")
-        if len(keys) > 1:
-            for v in values:
-                if not isinstance(v, list) or len(v) != len(keys):
-                    _fail(path, f"{where}: {key}", f"each value must list {len(keys)} values")
-            axes.append([dict(zip(keys, v, strict=True)) for v in values])
-        else:
-            axes.append([{keys[0]: v} for v in values])
-    return [
-        _flatten(path, where, {k: v for part in combo for k, v in part.items()})
-        for combo in itertools.product(*axes)
-    ]
-
-
-def _declared_points(path: Path, points: Any) -> list[tuple[str | None, dict[str, Any]]]:
-    points = [points] if isinstance(points, dict) else points
-    if not isinstance(points, list):
-        _fail(path, "point", "must be [[point]] tables")
-    out = []
-    for i, p in enumerate(points):
-        if not isinstance(p, dict):
-            _fail(path, f"point[{i}]", "must be a table of scene overrides")
-        name = p.get("name")
-        if name is not None and not isinstance(name, str):
-            _fail(path, f"point[{i}].name", f"must be a string, got {name!r}")
-        rest = {k: v for k, v in p.items() if k != "name"}
-        out.append((name, _flatten(path, f"point[{i}]", rest)))
-    return out
-
-
-def _declared_grids(path: Path, grids: Any) -> list[tuple[str | None, dict[str, Any]]]:
-    grids = [grids] if isinstance(grids, dict) else grids
-    if not isinstance(grids, list):
-        _fail(path, "grid", "must be [grid] or [[grid]] tables")
-    return [(None, o) for i, g in enumerate(grids) for o in _grid_points(path, i, g)]
-
-
-def _renamed(path: Path, where: str, overrides: dict[str, Any], notes: list[str]):
-    """The overrides under today's key names (scene.renamed_key; a removed key given with
-    the behaviour that remains is left out); ``notes`` gets a line for each such key."""
-    out: dict[str, Any] = {}
-    given: dict[str, str] = {}
-    for key, value in overrides.items():
-        try:
-            new, note = renamed_key(key, value)
-        except SceneError as e:
-            raise SweepError(f"{path}: {where}: {e}") from None
-        if note:
-            notes.append(note)
-        if new is None:
-            continue
-        if new in out:
-            _fail(path, f"{where}: {key}", f"the same scene key as {given[new]}: give it once")
-        out[new], given[new] = value, key
-    return out
-
-
-def _points(path: Path, data: dict[str, Any], notes: list[str]) -> dict[str, dict[str, Any]]:
-    """Named points: the [[point]] tables and the [[grid]] products, whichever the file
-    names first coming first; a derived name is made of the keys as given, the overrides
-    are under today's names (``notes``: see :func:`_renamed`)."""
-    declared: list[tuple[str | None, dict[str, Any]]] = []
-    for key in data:
-        if key == "point":
-            declared += _declared_points(path, data[key])
-        elif key == "grid":
-            declared += _declared_grids(path, data[key])
-    if not declared:
-        raise SweepError(f"{path}: declares no point ([[point]] or [grid])")
-    out: dict[str, dict[str, Any]] = {}
-    for name, overrides in declared:
-        name = name if name is not None else point_name(overrides)
-        if not _NAME.match(name):
-            raise SweepError(
-                f"{path}: point name {name!r}: use letters, digits and ._+- (at most 100); "
-                "give the point a name"
-            )
-        if name in out:
-            raise SweepError(f"{path}: two points named {name!r}: give one of them a name")
-        if name == FIT_POINT:
-            raise SweepError(f"{path}: point name {name!r} is reserved for the [fit] runs")
-        out[name] = _renamed(path, f"point {name!r}", overrides, notes)
-    return out
-
-
-def _loadings(path: Path, table: Any) -> dict[str, dict[str, Any]]:
-    if not isinstance(table, dict) or not table:
-        _fail(
-            path,
-            "loadings",
-            'must be a table of named loadings, e.g. "1:1:1" = {rates = [1, 1, 1]}',
-        )
-    folders: dict[str, str] = {}
-    for name, loading in table.items():
-        if not _LOADING_NAME.match(name):
-            _fail(path, f"loadings.{name}", "a name of letters, digits and :._+- (at most 100)")
-        if not isinstance(loading, dict):
-            _fail(path, f"loadings.{name}", "must be a table {rates = [...], walls = [...]}")
-        for key in loading:
-            if key not in LOADING_KEYS:
-                _fail(
-                    path,
-                    f"loadings.{name}.{key}",
-                    f"unknown key (known: {', '.join(LOADING_KEYS)}; the strains end every run)",
-                )
-        folder = loading_folder(name)
-        if folder in folders:
-            _fail(path, f"loadings.{name}", f"same folder name as {folders[folder]!r}")
-        folders[folder] = name
-    return table
-
-
-def loading_folder(name: str) -> str:
-    return name.replace(":", "-")
-
-
-def _base(path: Path, data: dict[str, Any], notes: list[str]) -> dict[str, Any]:
-    """The base scene's keys, in today's sections (scene.migrate: ``notes``)."""
-    base = data.get("base", {})
-    if isinstance(base, str):
-        base_path = (path.parent / base) if not Path(base).is_absolute() else Path(base)
-        base = _read_toml(base_path, "base scene")
-    elif not isinstance(base, dict):
-        _fail(path, "base", "must be a [base] table of scene keys or the path of a scene")
-    if "loading" in base:
-        _fail(path, "base", "has a [loading]: the sweep's [loadings] and strains set it; remove it")
-    try:
-        base, found = migrate(base)
-        scene_from_dict(base)
-    except SceneError as e:
-        raise SweepError(f"{path}: base: {e}") from None
-    notes.extend(found)
-    return base
-
-
-def resolve(base, loading, overrides) -> Scene:
-    """The scene of one (point, loading): base, the loading (fields off unless the base or
-    the point asks), then the point's overrides."""
-    data = copy.deepcopy(base)
-    data.setdefault("output", {}).setdefault("field_interval", 0)
-    data["loading"] = dict(loading)
-    for key, value in overrides.items():
-        section, _, name = key.partition(".")
-        data.setdefault(section, {})[name] = value
-    return scene_from_dict(data)
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    """Read and check a sweep file: every scene of it is resolved (so a bad key fails here,
-    naming the point) before anything runs."""
-    path = Path(path)
-    data = _read_toml(path, "sweep file")
-    for key in data:
-        if key not in TOP_KEYS:
-            _fail(path, key, f"unknown key (known: {', '.join(TOP_KEYS)})")
-    settings = data.get("sweep", {})
-    if not isinstance(settings, dict):
-        _fail(path, "sweep", "must be a table")
-    for key in settings:
-        if key not in SWEEP_KEYS:
-            _fail(path, f"sweep.{key}", f"unknown key (known: {', '.join(SWEEP_KEYS)})")
-    strains = _strains(path, settings["strains"]) if "strains" in settings else CHECKED_STRAINS
-    hardness = settings.get("model_hardness")
-    if hardness is not None:
-        hardness = _number(path, "sweep.model_hardness", hardness)
-    reference = settings.get("reference")
-    if reference is not None and not isinstance(reference, str):
-        _fail(path, "sweep.reference", f"must be a point name, got {reference!r}")
-    notes: list[str] = []
-    base = _base(path, data, notes)
-    loadings = _loadings(path, data.get("loadings"))
-    points = _points(path, data, notes)
-    if reference is not None and reference not in points:
-        _fail(path, "sweep.reference", f"no point named {reference!r}")
-    if len(points) * len(loadings) > MAX_RUNS:
-        raise SweepError(f"{path}: {len(points) * len(loadings)} runs, at most {MAX_RUNS}")
-    runs = []
-    for pname, overrides in points.items():
-        for lname, loading in loadings.items():
-            try:
-                scene = resolve(base, {**loading, "output_strains": list(strains)}, overrides)
-            except SceneError as e:
-                raise SweepError(f"{path}: point {pname!r}, loading {lname!r}: {e}") from None
-            folder = Path("runs") / pname / loading_folder(lname)
-            runs.append(SweepRun(pname, lname, scene, folder))
-    seen: dict[str, str] = {}  # resolved scene text -> point (Scene holds a dict: no hash)
-    for r in runs:
-        text = scene_to_toml(r.scene)
-        if text in seen:
-            raise SweepError(f"{path}: points {seen[text]!r} and {r.point!r} give the same scene")
-        seen[text] = r.point
-    fit = _fit_runs(path, data.get("fit"), base, points)
-    fit_point = data["fit"]["point"] if fit else None
-    return Sweep(
-        path,
-        strains,
-        loadings,
-        points,
-        tuple(runs),
-        hardness,
-        reference,
-        fit_point,
-        fit,
-        base,
-        tuple(dict.fromkeys(notes)),
-    )
-
-
-def _fit_runs(path: Path, table: Any, base, points) -> tuple[SweepRun, ...]:
-    """[fit] point = NAME: the Table 1 loadings (study.py) at that point's settings, each
-    to one reported step (strain_step, default 0.01) past the model's impingement."""
-    from sphere_triax.study import LOADINGS, final_strain, loading_name, run_name
-
-    if table is None:
-        return ()
-    if not isinstance(table, dict):
-        _fail(path, "fit", "must be a table: point = NAME")
-    for key in table:
-        if key not in FIT_KEYS:
-            _fail(path, f"fit.{key}", f"unknown key (known: {', '.join(FIT_KEYS)})")
-    name = table.get("point")
-    if not isinstance(name, str) or name not in points:
-        _fail(path, "fit.point", f"must name a point of the sweep, got {name!r}")
-    step = _number(path, "fit.strain_step", table.get("strain_step", 0.01))
-    if step >= 0.5:
-        _fail(path, "fit.strain_step", f"must be < 0.5, got {step!r}")
-    material = resolve(base, {}, points[name]).material  # the point may override it
-    if material.yield_stress is None:
-        _fail(path, "fit", "the base material has no yield_stress: there is no hardness to fit")
-    runs = []
-    for rates in LOADINGS:
-        end = final_strain(rates, material.yield_stress, material.poisson, step)
-        loading = {"rates": list(rates), "final_strain": end, "steps": round(end / step)}
-        try:
-            scene = resolve(base, loading, points[name])
-        except SceneError as e:
-            raise SweepError(f"{path}: fit ({name}, {loading_name(rates)}): {e}") from None
-        folder = Path(FIT_POINT) / run_name(material.yield_stress, material.poisson, rates)
-        runs.append(SweepRun(FIT_POINT, loading_name(rates), scene, folder))
-    return tuple(runs)
-
-
-# ---------------------------------------------------------------------------- selecting
-def select(sweep: Sweep, only=(), part: str | None = None) -> list[SweepRun]:
-    """The runs of ``--part k/n`` (every n-th run of the file's order, from the k-th) that
-    ``--only`` names (point, loading or point/loading names)."""
-    runs = [*sweep.runs, *sweep.fit_runs]
-    if part is not None:
-        m = re.fullmatch(r"(\d+)/(\d+)", part.strip())
-        if not m or not 1 <= int(m[1]) <= int(m[2]):
-            raise SweepError(f"--part {part}: expected K/N with 1 <= K <= N, e.g. 1/3")
-        k, n = int(m[1]), int(m[2])
-        runs = runs[k - 1 :: n]
-    if only:
-        names = set()
-        for name in only:
-            every = (*sweep.runs, *sweep.fit_runs)
-            known = (
-                name in sweep.points
-                or name in sweep.loadings
-                or any(name in (r.name, r.point) for r in every)
-            )
-            if not known:
-                some = ", ".join(list(sweep.points)[:6]) + (
-                    ", ..." if len(sweep.points) > 6 else ""
-                )
-                raise SweepError(f"--only {name}: no such point, loading or point/loading ({some})")
-            names.add(name)
-        runs = [r for r in runs if {r.point, r.loading, r.name} & names]
-    return runs
+    """A spec file with [loadings] (runs/spec.py): every scene resolved and checked."""
+    return load_spec(path, need_loadings=True, what="sweep file")
 
 
 # ------------------------------------------------------------------------------ running

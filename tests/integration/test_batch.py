@@ -31,8 +31,9 @@ from conftest import (
     on_every_rank,
     signal_ranks,
 )
-from sphere_triax.batch import RUN_LOCK, job_name, load_batch
+from sphere_triax.batch import RUN_LOCK, load_batch
 from sphere_triax.cli import main
+from sphere_triax.runs.overrides import job_name
 from sphere_triax.scene import load_scene
 
 # Uniaxial plastic P1 at 0.25 mm (the contact reaches the coarse facets past strain ~0.03):
@@ -541,11 +542,11 @@ def test_old_key_names_in_a_batch_give_the_scenes_of_the_new_names(tmp_path):
     assert old.jobs[0].name == (
         "old_solver.max_strain_increment=0.05_solver.petsc_options.snes_max_it=40"
     )
-    assert old.notes == (
-        "solver.max_strain_increment is now stepping.max_strain_increment",
-        "solver.petsc_options is now newton.petsc_options",
+    assert old.notes == (  # the scene's keys first, then the matrix's, once each
         "contact.augmented_lagrangian was removed (false is the only behaviour)",
+        "solver.max_strain_increment is now stepping.max_strain_increment",
         "solver.max_cutbacks is now stepping.max_cutbacks",
+        "solver.petsc_options is now newton.petsc_options",
     )
     assert new.notes == ()
 
@@ -577,12 +578,12 @@ BAD = [
      (), "unknown PETSc option family 'snse'"),
     ("old_bad_petsc_key",
      {"b.toml": '{base}[matrix]\n"solver.petsc_options.snse_max_it" = [1]\n'}, (),
-     "matrix \"solver.petsc_options.snse_max_it\": unknown PETSc option family 'snse'"),
+     "matrix: solver.petsc_options.snse_max_it: unknown PETSc option family 'snse'"),
     ("old_unknown_key", {"b.toml": '{base}[matrix]\n"solver.max_iterations" = [1]\n'}, (),
      "solver.max_iterations: unknown key ([solver] was split"),
     ("old_and_new_name",
      {"b.toml": '{base}[matrix]\n"solver.rtol" = [1e-9]\n"newton.rtol" = [1e-8]\n'}, (),
-     'the same scene key as matrix "solver.rtol"'),
+     'newton.rtol: the same scene key as solver.rtol'),
     ("removed_key_value",
      {"b.toml": '{base}[matrix]\n"contact.augmented_lagrangian" = [false, true]\n'}, (),
      "contact.augmented_lagrangian = true: removed (measured, not adopted: "
@@ -595,7 +596,7 @@ BAD = [
       "x.toml": "[solver]\nrichardson = true\n[stepping]\nrichardson = false\n"},
      (), "stepping.richardson: given twice"),
     ("empty_matrix", {"b.toml": "{base}[matrix]\n"}, (), "[matrix] is empty"),
-    ("no_matrix", {"b.toml": "{base}"}, (), "base needs a [matrix]"),
+    ("no_matrix", {"b.toml": "{base}"}, (), "declares no point ([[point]], [[grid]] or [matrix])"),
     ("matrix_not_table", {"b.toml": '{base}matrix = 3\n'}, (), "matrix: must be a table"),
     ("empty_values", {"b.toml": '{base}[matrix]\n"material.young" = []\n'}, (),
      "must be a non-empty list"),

@@ -3,10 +3,10 @@ folder per run, DIR/manifest.json, MPI groups of --ranks-per-job, done runs skip
 interrupted ones resumed from their checkpoints, failed ones only with --retry-failed, then
 the fit.
 
-The matrix here is study-like but tiny: a test-only preset (0.2 mm P2 elements, strain
-steps of 0.02) over 2 materials x the 1:1:1 loading, each run ended at strain 0.04 by
-lowering study.MAX_FINAL_STRAIN (the model's impingement is at ~0.19): two reported steps,
-well under a second per run once the forms exist. The in-process tests are rank-safe (they
+The matrix here is study-like but tiny: a spec file laid out as a preset is (0.2 mm P2
+elements, strain steps of 0.02) over 2 materials x the 1:1:1 loading, each run ended at
+strain 0.04 (the model's impingement is at ~0.19): two reported steps, well under a second
+per run once the forms exist. The in-process tests are rank-safe (they
 also run under `mpirun -n 2`); the subprocess ones start their own mpirun. Nothing here
 measures time: concurrency is read from the order of the job lines and the manifest's ranks.
 """
@@ -14,7 +14,6 @@ measures time: concurrency is read from the order of the job lines and the manif
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -24,45 +23,46 @@ import pytest
 from mpi4py import MPI
 
 from conftest import make_shared_tmp, mpirun, on_every_rank
-from sphere_triax import interrupt, simulation, stepping, study
+from sphere_triax import interrupt, simulation, stepping
 from sphere_triax.cli import main
+from sphere_triax.runs.spec import load_spec
 from sphere_triax.scene import load_scene
 
 NAMES = ["sy100_nu0.3_1-1-1", "sy200_nu0.3_1-1-1"]
+FINAL_STRAIN = 0.04
 # force_rtol as the paper preset: a resumed run must converge to the tolerance of the
 # uninterrupted one (relative to the wall force of the checkpointed state)
-TINY = dict(mesh_size=0.2, strain_step=0.02, force_rtol=1e-4)
-FINAL_STRAIN = 0.04
-
-# The same test-only preset for a subprocess (TINY_RICHARDSON=1: with stepping.richardson).
-WRAPPER = f"""
-import os, sys
-import sphere_triax.study as study
-study.PRESETS["tiny"] = study.Preset(
-    **{TINY!r}, richardson=bool(os.environ.get("TINY_RICHARDSON"))
+TINY = """
+[base]
+mesh = {size = 0.2, pole_size = 0.2, symmetric = false, patch_refinement = false}
+newton = {force_rtol = 1e-4, tangent = "exact"}
+stepping = {max_strain_increment = 0.02, richardson = false, stiffening_limit = 0.0}
+output = {field_interval = 0}
+""" + "".join(
+    f'\n[[point]]\nname = "{name}"\nmaterial = {{yield_stress = {sy}, poisson = 0.3}}\n'
+    f"loading = {{rates = [1.0, 1.0, 1.0], final_strain = {FINAL_STRAIN}, steps = 2}}\n"
+    for name, sy in zip(NAMES, (100.0, 200.0), strict=True)
 )
-study.MATERIALS = ((100.0, 0.3), (200.0, 0.3))
-study.LOADINGS = ((1.0, 1.0, 1.0),)
-study.MAX_FINAL_STRAIN = {FINAL_STRAIN!r}
-from sphere_triax.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
+# `sphere-triax study` in a subprocess (under mpirun)
+MAIN = "import sys; from sphere_triax.cli import main; sys.exit(main(sys.argv[1:]))"
 
 subprocess_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="launches its own mpirun")
 
 
 @pytest.fixture
-def tiny(monkeypatch):
-    monkeypatch.setitem(study.PRESETS, "tiny", study.Preset(**TINY))
-    monkeypatch.setattr(study, "MATERIALS", ((100.0, 0.3), (200.0, 0.3)))
-    monkeypatch.setattr(study, "LOADINGS", ((1.0, 1.0, 1.0),))
-    monkeypatch.setattr(study, "MAX_FINAL_STRAIN", FINAL_STRAIN)
-    return make_shared_tmp()
+def tiny():
+    """A shared folder holding tiny.toml, the spec of the tiny study."""
+    root = make_shared_tmp()
+    if MPI.COMM_WORLD.rank == 0:
+        (root / "tiny.toml").write_text(TINY)
+    MPI.COMM_WORLD.barrier()
+    return root
 
 
-def _study(capsys, *args):
-    """`sphere-triax study tiny ...` in this process: (exit status, rank 0's stdout)."""
-    status = main(["study", "tiny", *map(str, args)])
+def _study(capsys, root, *args):
+    """`sphere-triax study ROOT/tiny.toml ...` in this process: (exit status, rank 0's
+    stdout)."""
+    status = main(["study", str(root / "tiny.toml"), *map(str, args)])
     out = capsys.readouterr().out
     return status, MPI.COMM_WORLD.bcast(out, root=0)
 
@@ -80,20 +80,20 @@ def _curves(folder):
 
 
 def test_the_tiny_matrix_is_the_study_matrix_cut_short(tiny):
-    scenes = study.study_scenes("tiny")
-    assert list(scenes) == NAMES
-    for scene in scenes.values():
+    spec = load_spec(tiny / "tiny.toml")
+    assert [r.name for r in spec.runs] == [str(r.folder) for r in spec.runs] == NAMES
+    for scene in (r.scene for r in spec.runs):
         assert scene.loading.final_strain == FINAL_STRAIN and scene.loading.steps == 2
         assert scene.mesh.size == 0.2 and not scene.stepping.richardson
 
 
 def test_a_tiny_study_runs_through_the_manifest_and_a_rerun_skips_it(tiny, capsys):
     out = tiny / "study"
-    status, stdout = _study(capsys, "--out", out)
+    status, stdout = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 0), stdout
     doc = json.loads((out / "manifest.json").read_text())
     assert doc["statuses"]["done"] == 2 and doc["ranks_per_job"] == 1
-    assert doc["batch_file"] is None  # jobs made in Python, not read from a file
+    assert doc["batch_file"] == str((tiny / "tiny.toml").resolve())
     entries = _by_name(out)
     assert list(entries) == NAMES
     for name, entry in entries.items():
@@ -107,7 +107,7 @@ def test_a_tiny_study_runs_through_the_manifest_and_a_rerun_skips_it(tiny, capsy
     assert sorted(m["yield_stress"] for m in table["materials"]) == [100.0, 200.0]
 
     mtimes = [(out / n / "run.json").stat().st_mtime_ns for n in NAMES]
-    status, stdout = _study(capsys, "--out", out)
+    status, stdout = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 0), stdout
     assert all(f"study: {n}: done before, skipped" in stdout for n in NAMES), stdout
     assert ": started (" not in stdout
@@ -144,7 +144,7 @@ def test_an_interrupted_study_run_resumes_from_its_checkpoint(tiny, capsys, monk
     monkeypatch.setattr(stepping, "measure", measure)
     monkeypatch.setattr(simulation, "simulate", simulate)
     monkeypatch.setattr(interrupt, "collective", collective)
-    status, stdout = _study(capsys, "--out", out)
+    status, stdout = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 143), stdout
     assert not (out / "table1").exists()
     entries = _by_name(out)
@@ -156,7 +156,7 @@ def test_an_interrupted_study_run_resumes_from_its_checkpoint(tiny, capsys, monk
     monkeypatch.setattr(simulation, "simulate", real_simulate)
     monkeypatch.setattr(interrupt, "collective", real_collective)
     monkeypatch.setattr(stepping, "measure", real_measure)
-    status, stdout = _study(capsys, "--out", out)
+    status, stdout = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 0), stdout
     assert f"study: {NAMES[0]}: done before, skipped" in stdout
     entries = _by_name(out)
@@ -166,7 +166,7 @@ def test_an_interrupted_study_run_resumes_from_its_checkpoint(tiny, capsys, monk
     assert resumed["attempts"] == 2
     assert _history(resumed) == ["running", "interrupted", "running", "done"]
     # the same scene run straight through, outside the study (here, on every rank)
-    reference, _ = real_simulate(study.study_scenes("tiny")[NAMES[1]])
+    reference, _ = real_simulate(load_spec(tiny / "tiny.toml").runs[1].scene)
     forces = _curves(out / NAMES[1])
     expected = np.array([r.force for r in reference.records])
     got = np.column_stack([forces["F_x"], forces["F_y"], forces["F_z"]])
@@ -185,7 +185,7 @@ def test_a_failed_study_run_is_retried_only_on_request(tiny, capsys, monkeypatch
         return real_simulate(scene, *args, **kwargs)
 
     monkeypatch.setattr(simulation, "simulate", simulate)
-    status, stdout = _study(capsys, "--out", out)
+    status, stdout = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 1), stdout
     entries = _by_name(out)
     assert entries[NAMES[1]]["status"] == "failed"
@@ -195,10 +195,10 @@ def test_a_failed_study_run_is_retried_only_on_request(tiny, capsys, monkeypatch
     assert [m["yield_stress"] for m in table["materials"]] == [100.0]
 
     monkeypatch.setattr(simulation, "simulate", real_simulate)
-    status, stdout = _study(capsys, "--out", out)  # without --retry-failed: nothing runs
+    status, stdout = _study(capsys, tiny, "--out", out)  # without --retry-failed: nothing runs
     assert on_every_rank(status == 1), stdout
     assert "skipped (give --retry-failed)" in stdout and ": started (" not in stdout
-    status, stdout = _study(capsys, "--out", out, "--retry-failed")
+    status, stdout = _study(capsys, tiny, "--out", out, "--retry-failed")
     assert on_every_rank(status == 0), stdout
     entries = _by_name(out)
     assert entries[NAMES[1]]["status"] == "done" and entries[NAMES[1]]["attempts"] == 2
@@ -211,7 +211,7 @@ def test_a_study_refuses_a_folder_holding_another_scenes_run(tiny, capsys):
     """A run folder of the study that holds a completed run of another scene is refused
     (one line, exit 2), not replaced."""
     out = tiny / "other"
-    status, _ = _study(capsys, "--out", out)
+    status, _ = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 0)
     text = (out / NAMES[0] / "scene.toml").read_text()
     MPI.COMM_WORLD.barrier()
@@ -221,7 +221,7 @@ def test_a_study_refuses_a_folder_holding_another_scenes_run(tiny, capsys):
         )
     MPI.COMM_WORLD.barrier()
     before = (out / NAMES[0] / "curves.csv").read_bytes()
-    status = main(["study", "tiny", "--out", str(out)])
+    status = main(["study", str(tiny / "tiny.toml"), "--out", str(out)])
     err = capsys.readouterr().err
     if MPI.COMM_WORLD.rank == 0:
         ok = err.count("\n") == 1 and "holds a completed run of another scene" in err
@@ -233,12 +233,12 @@ def test_a_study_refuses_a_folder_holding_another_scenes_run(tiny, capsys):
 
 
 # ------------------------------------------------------------------------------ MPI
-def _mpirun_study(tmp_path, *args, env=None):
-    (tmp_path / "wrapper.py").write_text(WRAPPER)
+def _mpirun_study(tmp_path, *args, richardson=False):
+    text = TINY.replace("richardson = false", f"richardson = {str(richardson).lower()}")
+    (tmp_path / "tiny.toml").write_text(text)
     proc = subprocess.run(
-        [*mpirun(), "-n", "2", sys.executable, "wrapper.py", "study", "tiny", *args],
+        [*mpirun(), "-n", "2", sys.executable, "-c", MAIN, "study", "tiny.toml", *args],
         cwd=tmp_path,
-        env=env,
         capture_output=True,
         text=True,
         timeout=600,  # a hang, not a speed limit: the study takes seconds
@@ -270,8 +270,7 @@ def test_two_rank_study_jobs_split_again_for_richardson(tmp_path):
     the coarse and the fine run (simulation.simulate); the extrapolated forces are those
     of the same pair run here on one process, one run after the other."""
     out = tmp_path / "r"
-    env = {**os.environ, "TINY_RICHARDSON": "1"}
-    _mpirun_study(tmp_path, "--out", str(out), "--ranks-per-job", "2", env=env)
+    _mpirun_study(tmp_path, "--out", str(out), "--ranks-per-job", "2", richardson=True)
     entries = _by_name(out)
     assert all(e["world_ranks"] == [0, 1] and e["ranks"] == 2 for e in entries.values())
     assert all(e["status"] == "done" for e in entries.values())

@@ -26,7 +26,9 @@ from sphere_triax.analysis.front import RunResult, build_front, pareto_mask, ref
 from sphere_triax.analysis.front_report import plot_front
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.runs.ledger import LEDGER, read_ledger, row_scene
-from sphere_triax.sweep import SweepError, load_sweep, point_name, select
+from sphere_triax.runs.overrides import point_name
+from sphere_triax.runs.spec import select
+from sphere_triax.sweep import SweepError, load_sweep
 
 serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own processes")
 
@@ -675,7 +677,11 @@ GOOD = '[loadings]\nu = {rates = [0, 0, 1.0], walls = ["z"]}\n[[point]]\n"mesh.s
         ("[sweep]\nstrains = [0.1, 0.05]\n" + GOOD, (), "sweep.strains: must increase"),
         ("[base]\nloading = {steps = 3}\n" + GOOD, (), "base: has a [loading]"),
         ("[base]\nmesh = {size = -1.0}\n" + GOOD, (), "base: mesh.size"),
-        (GOOD + '[[point]]\n"mesh.sizee" = 0.1\n', (), "point 'sizee0.1', loading 'u': mesh.sizee"),
+        (
+            GOOD + '[[point]]\n"mesh.sizee" = 0.1\n',
+            (),
+            "point[1]: mesh.sizee: 'sizee' is not a key of [mesh]",
+        ),
         (GOOD + '[[point]]\n"mesh.size" = 0.1\n', (), "two points named 'h0.1'"),
         (GOOD + '[[point]]\nname = "same"\n"mesh.size" = 0.1\n', (), "give the same scene"),
         (GOOD + '[grid]\n"mesh.size,mesh.degree" = [[0.1]]\n', (), "each value must list 2"),
@@ -705,30 +711,34 @@ def test_presets_and_sweep_options(tmp_path, capsys):
     code, _, err = _main(capsys, "reference", "--out", tmp_path, "--part", "1/2")
     assert code == 2 and "--part: only for a sweep file" in err
     code, _, err = _main(capsys, tmp_path / "none.toml", "--out", tmp_path)
-    assert code == 2 and "sweep file not found" in err and err.count("\n") == 1
+    assert code == 2 and "study file not found" in err and err.count("\n") == 1
 
 
 def test_hardness_fit_over_the_table1_loadings(tmp_path):
-    """[fit] makes the four Table 1 loadings at the point's settings, each one reported step
-    past the model's impingement (study.final_strain); with their folders holding curves of
-    the truncated-sphere model at H = 150 MPa (made here, tests/synthetic_runs.py), the
-    front's fit finds 150 MPa and adds the model at that H as a second analytic row."""
+    """[fit] makes the four Table 1 loadings at the point's settings, each to its final
+    strain (here one step of 0.02 past the model's impingement at 2 sy); with their folders
+    holding curves of the truncated-sphere model at H = 150 MPa (made here,
+    tests/synthetic_runs.py), the front's fit finds 150 MPa and adds the model at that H as
+    a second analytic row."""
     from sphere_triax.scene import scene_to_toml
-    from sphere_triax.study import LOADINGS, final_strain
     from synthetic_runs import model_curves
 
+    LOADINGS = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.5), (1.0, 0.5, 0.5), (1.0, 1.0, 0.25))
+    ends = dict(
+        zip(("1:1:1", "1:1:0.5", "1:0.5:0.5", "1:1:0.25"), (0.2, 0.22, 0.28, 0.24), strict=True)
+    )
     (tmp_path / "s.toml").write_text(
         GOOD.replace("[loadings]", "[base]\nmaterial = {yield_stress = 100.0}\n[loadings]")
-        + '[fit]\npoint = "h0.1"\nstrain_step = 0.02\n'
+        + '[fit]\npoint = "h0.1"\nstrain_step = 0.02\nfinal_strains = {'
+        + ", ".join(f'"{k}" = {v!r}' for k, v in ends.items())
+        + "}\n"
     )
     sweep = load_sweep(tmp_path / "s.toml")
     assert [r.loading for r in sweep.fit_runs] == ["1:1:1", "1:1:0.5", "1:0.5:0.5", "1:1:0.25"]
     out = tmp_path / "out"
     for run, rates in zip(sweep.fit_runs, LOADINGS, strict=True):
         assert run.scene.mesh.size == 0.1 and run.scene.loading.rates == rates
-        assert run.scene.loading.final_strain == pytest.approx(
-            final_strain(rates, 100.0, 0.3, 0.02)
-        )
+        assert run.scene.loading.final_strain == ends[run.loading]
         assert [r.name for r in select(sweep, only=["fit"])] == [r.name for r in sweep.fit_runs]
         folder = out / run.folder
         folder.mkdir(parents=True)

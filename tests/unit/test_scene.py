@@ -315,11 +315,12 @@ def test_a_format_1_recorded_scene_reads_as_its_run_made_it(tmp_path):
 
 def test_a_recorded_scene_of_the_old_tool_equals_the_scene_of_the_new_names(tmp_path):
     """A front run folder as the tool wrote it with the [solver] section (every key, the
-    removed ones with the behaviour that remains) is the scene that the new names give, so
-    a rerun counts it as done."""
-    folder = REPO / "benchmarks" / "results" / "front" / "runs" / "h0.08_pole0.02_de0.005"
-    recorded = recorded_scene(folder / "1-1-1")
-    assert "[solver]" in (folder / "1-1-1" / "scene.toml").read_text()
+    removed ones with the behaviour that remains; tests/data/format1_run is the scene.toml
+    and run.json of runs/h0.08_pole0.02_de0.005/1-1-1 of the front at commit 410143f) is the
+    scene that the new names give, so a rerun counts it as done."""
+    folder = REPO / "tests" / "data" / "format1_run"
+    recorded = recorded_scene(folder)
+    assert "[solver]" in (folder / "scene.toml").read_text()
     asked = scene_from_dict(
         {
             "material": {"young": 10000.0, "poisson": 0.3, "yield_stress": 100.0},
