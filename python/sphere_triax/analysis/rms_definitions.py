@@ -70,6 +70,7 @@ __all__ = [
     "compare_with_paper",
     "fem_patch_impingement",
     "material_rms_definitions",
+    "shown_definitions",
 ]
 
 COUNTINGS = {
@@ -119,6 +120,25 @@ BASELINE = RmsDefinition("contact", "pooled", "model_impingement", "without")
 
 def all_definitions() -> list[RmsDefinition]:
     return [RmsDefinition(*c) for c in itertools.product(COUNTINGS, AGGREGATIONS, RANGES, UNIAXIAL)]
+
+
+def shown_definitions(closest: str | None) -> list[RmsDefinition]:
+    """The definitions table1.md shows: the baseline (Table 1's RMS), every one-choice change
+    of it, and the closest match."""
+    b = BASELINE
+    shown = [b]
+    for field_name, choices in (
+        ("counting", COUNTINGS),
+        ("aggregation", AGGREGATIONS),
+        ("range", RANGES),
+        ("uniaxial", UNIAXIAL),
+    ):
+        for c in choices:
+            if c != getattr(b, field_name):
+                shown.append(RmsDefinition(**{**b.__dict__, field_name: c}))
+    if closest is not None and closest not in {d.key for d in shown}:
+        shown.append(RmsDefinition(*closest.split("/")))
+    return shown
 
 
 def fem_patch_impingement(run, R0: float) -> np.ndarray | None:

@@ -18,7 +18,8 @@ This module only gathers the entry points; each concern has its own module:
 ``runs``               run folders -> runs grouped by material
 ``fits``               the fits per material (constant H, variants, model limits)
 ``sensitivity``        refits without a loading / run, and on named loading sets
-``report``             table1.json and table1.md
+``report``             table1.json, and the writer of the Table 1 files
+``table1_markdown``    table1.md
 ``fig3``               Fig. 3
 ``dem``                the DEM parameter files
 ``truncated_sphere``   the model, with ``model_limit`` and ``engineering_strain``
