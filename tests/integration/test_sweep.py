@@ -936,7 +936,7 @@ def test_sigterm_to_a_sweep_stops_its_run_too(tmp_path):
 
 def test_the_fit_table_front_md_names_is_copied_with_the_front(tmp_path):
     """front.md points at fit/table1/table1.md: with --results, it goes there beside the
-    front (the large table1.json does not), and only once the fit has written it."""
+    front (table1.json and table1_points.json do not), and only once the fit has written it."""
     from sphere_triax.front import FIT_TABLE, OUTPUTS, copy_outputs
 
     out, results = tmp_path / "out", tmp_path / "results"

@@ -31,6 +31,7 @@ from sphere_triax.analysis.table1 import (
     write_table1,
 )
 from sphere_triax.analysis.truncated_sphere import bulk_modulus
+from table1_files import check_table1_files
 
 R0 = 0.5
 E = 10000.0
@@ -41,6 +42,7 @@ LABELS = ["1:1:1", "1:1:0.5", "1:0.5:0.5", "1:0:0"]
 STRAINS = np.linspace(0.0, 0.3, 61)
 CURVE_COLUMNS = ("step", "time", "d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "newton_its")
 REL_H = 1e-8  # see the module docstring
+FILES = ["table1.json", "table1.md", "table1_points.json"]  # write_table1's, sorted
 # the paper's numbers as transcribed in the shared folder beside the repository (../shared)
 PAPER_VALUES = Path(__file__).resolve().parents[2] / ".." / "shared" / "paper" / "values.toml"
 
@@ -299,8 +301,9 @@ def test_paper_table_constant_matches_values_toml():
 def test_write_table1_json_and_markdown(dataset, tmp_path):
     _, dirs, result = dataset
     paths = write_table1(result, tmp_path / "out")
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["table1.json", "table1.md"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == FILES
     assert paths["json"].name == "table1.json" and paths["md"].name == "table1.md"
+    assert paths["points"].name == "table1_points.json"
 
     def no_nan(x):
         raise AssertionError(f"non-JSON constant {x}")
@@ -349,7 +352,16 @@ def test_write_table1_json_and_markdown(dataset, tmp_path):
     )
     # rewriting replaces the files in place and leaves no temporary files behind
     write_table1(result, tmp_path / "out")
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["table1.json", "table1.md"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == FILES
+
+
+def test_table1_json_is_per_material_and_the_rows_are_in_table1_points_json(dataset, tmp_path):
+    """table1.json under its size bound (the one-file layout above it), the moved rows in
+    table1_points.json with the values of the result in memory (tests/table1_files.py)."""
+    _, _, result = dataset
+    write_table1(result, tmp_path / "out")
+    table, points = check_table1_files(result, tmp_path / "out")
+    assert len(points["rms_definitions"]["rows"]) == 120 * len(result.materials)
 
 
 def test_fig3_png(dataset, tmp_path):

@@ -21,8 +21,10 @@ Units: mm, mm^2, N, MPa.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +37,7 @@ __all__ = [
     "AssumptionRow",
     "assumption_rows",
     "assumptions_markdown",
+    "assumptions_summary",
     "has_assumption_columns",
     "plot_assumptions",
 ]
@@ -138,6 +141,38 @@ def assumptions_markdown(title: str, rows: list[AssumptionRow]) -> str:
         ]
         lines.append("| " + " | ".join(cells) + " |\n")
     return "".join(lines)
+
+
+def _spread(values) -> dict[str, float | None]:
+    v = np.array([x for x in values if math.isfinite(x)], float)
+    if v.size == 0:
+        return {"min": None, "median": None, "max": None}
+    return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
+
+
+def assumptions_summary(rows: list[AssumptionRow]) -> dict[str, Any]:
+    """One run's rows in a few numbers: the states and their strains; over the states (and
+    walls) the least, median and largest A/S, (F/A)/H and R FEM / model, each where the
+    divisor is positive (as in assumptions_markdown); the largest spread / R; V/V0 of the FEM
+    and the model at the last state."""
+    if not rows:
+        return {"n_states": 0}
+    last = rows[-1]
+    return {
+        "n_states": len(rows),
+        "strain_first": rows[0].strain,
+        "strain_last": last.strain,
+        "area_ratio": _spread(
+            a / s for r in rows for a, s in zip(r.area_fem, r.area_model, strict=True) if s > 0
+        ),
+        "pressure_ratio": _spread(p / r.hardness for r in rows for p in r.pressure_fem),
+        "radius_ratio": _spread(r.radius_fem / r.radius_model for r in rows if r.radius_model > 0),
+        "spread_ratio_max": _spread(
+            r.radius_spread_fem / r.radius_fem for r in rows if r.radius_fem > 0
+        )["max"],
+        "volume_fem_last": last.volume_fem,
+        "volume_model_last": last.volume_model,
+    }
 
 
 def plot_assumptions(title: str, rows_by_run: dict[str, list[AssumptionRow]], out_png) -> Path:

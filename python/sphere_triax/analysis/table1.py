@@ -7,7 +7,7 @@ Workflow::
 
     groups = collect_runs(run_dirs)            # run folders -> Runs grouped by (sy, nu)
     result = table1(run_dirs)                  # fits, CIs, variants, sensitivity
-    write_table1(result, out_dir)              # table1.json, table1.md
+    write_table1(result, out_dir)              # table1.json, table1_points.json, table1.md
     plot_fig3(result, out_dir / "fig3.png")    # model lines vs FEM symbols
     write_dem_parameters(result, out_dir)      # dem_sy{sy}_nu{nu}.json per material
 
@@ -18,7 +18,7 @@ This module only gathers the entry points; each concern has its own module:
 ``runs``               run folders -> runs grouped by material
 ``fits``               the fits per material (constant H, variants, model limits)
 ``sensitivity``        refits without a loading / run, and on named loading sets
-``report``             table1.json, and the writer of the Table 1 files
+``report``             table1.json, table1_points.json; write_table1 (all three files)
 ``table1_markdown``    table1.md
 ``fig3``               Fig. 3
 ``dem``                the DEM parameter files

@@ -183,7 +183,7 @@ def rms_markdown(result: Table1Result) -> list[str]:
     lines += [
         "",
         f"All {len(by_key)} definitions (5 countings x 3 aggregations x 4 ranges x 2) are in "
-        "table1.json, rms_definitions.rows.",
+        "table1_points.json, rms_definitions.rows.",
         "",
     ]
     return lines

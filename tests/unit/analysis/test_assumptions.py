@@ -98,4 +98,14 @@ def test_table1_reports_the_assumptions_and_what_H_is(tmp_path):
     data = result_dict(result)["materials"][0]
     rows = data["assumptions"]["1:1:1"]
     assert [r["strain"] for r in rows] == pytest.approx([0.04, 0.08, 0.12])
+    # the summary table1.json keeps: the ratios are the curves' known factors at every state
+    s = data["assumptions_summary"]["1:1:1"]
+    assert s["n_states"] == 3
+    assert (s["strain_first"], s["strain_last"]) == (rows[0]["strain"], rows[-1]["strain"])
+    factors = {"area_ratio": AREA_FACTOR, "pressure_ratio": 1 / AREA_FACTOR}
+    for key, factor in {**factors, "radius_ratio": RADIUS_FACTOR}.items():
+        assert list(s[key].values()) == pytest.approx([factor] * 3), key  # min, median, max
+    smallest_R = min(r["radius_fem"] for r in rows)  # spread 1e-3 mm at every state
+    assert s["spread_ratio_max"] == pytest.approx(1e-3 / smallest_R)
+    assert s["volume_fem_last"] - s["volume_model_last"] == pytest.approx(VOLUME_SHIFT)
     assert "geometric_hardness" in data
