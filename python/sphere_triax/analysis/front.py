@@ -52,7 +52,7 @@ from .front_reference import (
     wall_spread,
 )
 
-FIT_TABLE = "fit/table1/table1.md"  # the [fit] hardness table (table1.json stays in DIR)
+FIT_TABLE = "fit/table1/table1.md"  # the [fit] hardness table (its JSON files stay in DIR)
 #: where the [fit] runs that only the ledger holds are written for the fit to read
 RESTORED = "ledger_runs"
 
