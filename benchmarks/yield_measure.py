@@ -44,7 +44,7 @@ def main():
             material = dataclasses.replace(scene.material, yield_measure=measure)
             scene = dataclasses.replace(scene, material=material)
             folder = out / measure / name
-            if folder_state(folder, scene) != "done":
+            if folder_state(folder, scene) != "completed":
                 if comm.rank == 0 and folder.exists():
                     for f in folder.rglob("*"):
                         if f.is_file():

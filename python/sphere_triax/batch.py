@@ -61,14 +61,15 @@ MANIFEST = "manifest.json"
 MANIFEST_LOCK = "manifest.lock"  # flock: one read-modify-write of the manifest at a time
 RUN_LOCK = "batch.lock"  # lockf: byte 0 the whole batch, byte i + 1 job i
 RESERVED = (MANIFEST, MANIFEST_LOCK, RUN_LOCK)
-STATUSES = ("pending", "running", "done", "failed", "interrupted")
+#: One vocabulary for run.json and the manifest: a job is pending, running, completed,
+#: stopped (Newton gave up, at a strain: the reason says where), failed (an error: the reason
+#: says which) or interrupted (a signal; it continues from its checkpoint).
+STATUSES = ("pending", "running", "completed", "stopped", "failed", "interrupted")
+#: Manifest statuses of earlier versions of the tool, read as today's.
+OLD_STATUSES = {"done": "completed"}
 #: How long the ranks of a group wait for each other after one of them raised: a rank
 #: still in a collective call of the job by then never comes, and every process is ended.
 AGREE_TIMEOUT_S = 30.0
-#: FFCx waits this long for a form that another process is compiling (its default, 10 s,
-#: is shorter than the compilation of the plastic P2 Jacobian on a loaded machine, and two
-#: groups starting the same scene compile the same forms at the same time).
-JIT_WAIT_S = 600
 TAG_REQUEST, TAG_REPLY = 71, 72
 
 
@@ -105,7 +106,7 @@ def _now() -> str:
 
 
 def folder_state(folder: Path, scene: Scene) -> str:
-    """``done`` (a completed run of ``scene``), ``other`` (a completed run of another scene),
+    """``completed`` (a completed run of ``scene``), ``other`` (a completed run of another scene),
     ``unfinished`` (the tool's files of a run that did not complete) or ``empty``."""
     if not existing_results(folder):
         return "empty"
@@ -119,7 +120,7 @@ def folder_state(folder: Path, scene: Scene) -> str:
         same = recorded_scene(folder) == scene
     except SceneError:
         return "unfinished"
-    return "done" if same else "other"
+    return "completed" if same else "other"
 
 
 _held_locks: dict[str, int] = {}  # lock file -> fd, kept open while this process runs jobs
@@ -173,7 +174,12 @@ def read_manifest(out: Path) -> dict[str, dict]:
         return {}
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-        return {e["name"]: e for e in doc["jobs"]}
+        entries = {e["name"]: e for e in doc["jobs"]}
+        for e in entries.values():
+            e["status"] = OLD_STATUSES.get(e["status"], e["status"])
+            for change in e.get("history", []):
+                change["status"] = OLD_STATUSES.get(change["status"], change["status"])
+        return entries
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise BatchError(
             f"{path}: unreadable manifest ({type(e).__name__}); remove it: the job folders "
@@ -257,22 +263,23 @@ def _reconcile(batch: Batch, out: Path, indices, retry_failed: bool):
         entry = copy.deepcopy(old.get(job.name)) or _fresh_entry(job)
         folder = out / job.folder
         state = folder_state(folder, job.scene)
-        if state == "done":
-            if entry["status"] != "done":
-                _set_status(entry, "done", None)
+        if state == "completed":
+            if entry["status"] != "completed":
+                _set_status(entry, "completed", None)
                 if entry["wall_time_s"] is None:
                     summary = json.loads((folder / "run.json").read_text(encoding="utf-8"))
                     entry["wall_time_s"] = summary.get("wall_time_s")
                     entry["git_sha"] = summary.get("git_sha")
             notes.append(f"{job.name}: done before, skipped")
-        elif entry["status"] == "failed" and not retry_failed:
+        elif entry["status"] in ("failed", "stopped") and not retry_failed:
             notes.append(
-                f"{job.name}: failed before ({entry['reason']}); skipped (give --retry-failed)"
+                f"{job.name}: {entry['status']} before ({entry['reason']}); skipped "
+                "(give --retry-failed)"
             )
         else:
             if entry["status"] == "running":  # no process holds it: it was killed
                 _set_status(entry, "interrupted", "found running at the start of a rerun")
-            elif entry["status"] == "done":
+            elif entry["status"] == "completed":
                 _set_status(entry, "pending", "its folder holds no completed run")
             queue.append(i)
         patch[job.name] = entry
@@ -537,10 +544,10 @@ class Coordinator:
             entries = [entries[self.plan.job]]
         counts = {s: sum(e["status"] == s for e in entries) for s in STATUSES}
         text = ", ".join(f"{c} {s}" for s, c in counts.items() if c)
-        failed = [e["name"] for e in entries if e["status"] == "failed"]
+        failed = [e["name"] for e in entries if e["status"] in ("failed", "stopped")]
         if failed:
-            text += f" (failed: {', '.join(failed)}; --retry-failed runs them again)"
-        status = 0 if counts["done"] == len(entries) else 1
+            text += f" (not completed: {', '.join(failed)}; --retry-failed runs them again)"
+        status = 0 if counts["completed"] == len(entries) else 1
         if self.signal:
             text += f"; stopped by {interrupt.name(self.signal)}: the same command continues"
             status = interrupt.exit_status(self.signal)
@@ -595,9 +602,9 @@ def _run_job(job: Job, out: Path, world, sub, guard) -> dict:
         outcome = simulate(job.scene, folder, sub, resume=resume)[0]  # frees the problem
         signum = outcome.interrupted
         if outcome.completed:
-            status = "done"
+            status = "completed"
         else:
-            status, reason = "interrupted" if signum else "failed", outcome.message
+            status, reason = "interrupted" if signum else "stopped", outcome.message
     except Exception as e:  # the group agrees below; MPI-level failures end the world there
         if os.environ.get("SPHERE_TRIAX_TRACEBACK"):
             import traceback  # noqa: PLC0415
@@ -645,16 +652,6 @@ def _serve(ctrl, coordinator: Coordinator, remote_groups: int, main_done) -> Non
         _end_everything(coordinator.world, 1)
 
 
-def _patient_jit() -> None:
-    """Let FFCx wait JIT_WAIT_S for a form another group is compiling (see JIT_WAIT_S).
-    A user's dolfinx_jit_options.json still takes priority."""
-    from sphere_triax import compat  # noqa: PLC0415
-
-    options = compat.default_jit_options()
-    if "timeout" in options and options["timeout"][0] < JIT_WAIT_S:
-        options["timeout"] = (JIT_WAIT_S, options["timeout"][1])
-
-
 def run(plan: Plan, world, label: str = "batch", quiet: bool = False) -> int:
     """Run the plan's queue on every rank of ``world``; returns the exit status (0: every
     job of the batch, or of --job, is done). ``label``, ``quiet``: rank 0's progress
@@ -663,7 +660,6 @@ def run(plan: Plan, world, label: str = "batch", quiet: bool = False) -> int:
 
     from sphere_triax import compat  # noqa: F401, PLC0415 (dolfinx_solver before petsc4py)
 
-    _patient_jit()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     ranks = plan.ranks_per_job
     groups = world.size // ranks

@@ -519,7 +519,7 @@ def _study_preset(args, comm) -> int:
     def what_to_fit():
         entries = batch.read_manifest(plan.out)
         names = [job.name for job in plan.batch.jobs]
-        unfinished = [n for n in names if entries[n]["status"] != "done"]
+        unfinished = [n for n in names if entries[n]["status"] != "completed"]
         folders = [plan.out / n for n in names if _has_curves(plan.out / n)]
         if unfinished:
             runs = f"{len(unfinished)} run" + ("s" if len(unfinished) > 1 else "")

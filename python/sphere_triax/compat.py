@@ -2,7 +2,8 @@
 
 Nothing outside this module branches on the DOLFINx version. Importing it also imports
 ``dolfinx_solver`` first when present (the PyPI wheel needs it loaded before dolfinx or
-petsc4py so that its PETSc and MPI libraries are the ones found).
+petsc4py so that its PETSc and MPI libraries are the ones found), and lets FFCx wait
+JIT_WAIT_S for a form that another process is compiling (:func:`patient_jit`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,11 @@ with contextlib.suppress(ImportError):
 import dolfinx
 import dolfinx.fem.petsc
 import numpy as np
+
+#: FFCx waits this long for a form that another process is compiling. Its default, 10 s, is
+#: shorter than the compilation of the plastic P2 Jacobian on a loaded machine, and two runs
+#: of the same forms started together (batch groups, test workers) compile them at once.
+JIT_WAIT_S = 600
 
 DOLFINX_VERSION = dolfinx.__version__
 _MAJOR_MINOR = tuple(int(p) for p in DOLFINX_VERSION.split(".")[:2])
@@ -67,9 +73,20 @@ def geometry_dofmap(mesh) -> np.ndarray:
     return np.asarray(maps(0) if callable(maps) else maps[0])
 
 
+def patient_jit() -> None:
+    """Let FFCx wait JIT_WAIT_S for a form another process is compiling. A user's
+    dolfinx_jit_options.json still takes priority."""
+    options = default_jit_options()
+    if "timeout" in options and options["timeout"][0] < JIT_WAIT_S:
+        options["timeout"] = (JIT_WAIT_S, options["timeout"][1])
+
+
 def default_jit_options() -> dict:
     """DOLFINx's default JIT options, as a dict that changes them ({} where a version keeps
     them elsewhere: then there is nothing to change)."""
     import dolfinx.jit  # noqa: PLC0415
 
     return getattr(dolfinx.jit, "DOLFINX_DEFAULT_JIT_OPTIONS", {})
+
+
+patient_jit()

@@ -201,7 +201,7 @@ def _start_hanging(space, out, *args):
         text=True,
         start_new_session=True,
     )
-    _wait_for(out, {"done": 1, "running": 2, "pending": 1}, proc)
+    _wait_for(out, {"completed": 1, "running": 2, "pending": 1}, proc)
     return proc
 
 
@@ -218,13 +218,14 @@ def test_four_jobs_run_two_at_a_time_and_match_a_plain_run(space):
     lines = proc.stdout.splitlines()
     # Both groups started before either finished: they compiled the same forms at once.
     assert "started (rank 0)" in lines[1] + lines[2] and "started (rank 1)" in lines[1] + lines[2]
-    assert lines[-1].startswith("batch: 4 jobs: 4 done; manifest ")
+    assert lines[-1].startswith("batch: 4 jobs: 4 completed; manifest ")
     manifest = _manifest(out)
     assert [e["name"] for e in manifest["jobs"]] == NAMES
     assert manifest["statuses"] == {
         "pending": 0,
         "running": 0,
-        "done": 4,
+        "completed": 4,
+        "stopped": 0,
         "failed": 0,
         "interrupted": 0,
     }
@@ -269,14 +270,15 @@ def test_a_killed_batch_runs_only_its_unfinished_jobs_again(space):
     assert f"batch: {NAMES[0]}: done before, skipped" in again.stdout
     assert sorted(_started(again.stdout)) == sorted(NAMES[1:])
     after = _by_name(out)
-    assert all(after[n]["status"] == "done" for n in NAMES)
+    assert all(after[n]["status"] == "completed" for n in NAMES)
     assert done.stat().st_mtime_ns == mtime  # the done job was not run again
-    assert after[NAMES[0]]["attempts"] == 1 and _history(after[NAMES[0]]) == ["running", "done"]
+    assert after[NAMES[0]]["attempts"] == 1
+    assert _history(after[NAMES[0]]) == ["running", "completed"]
     killed = [n for n in NAMES if before[n]["status"] == "running"]
     pending = [n for n in NAMES if before[n]["status"] == "pending"]
     for n in killed:
         assert after[n]["attempts"] == 2 and after[n]["resumed"] is False  # nothing to resume
-        assert _history(after[n]) == ["running", "interrupted", "running", "done"]
+        assert _history(after[n]) == ["running", "interrupted", "running", "completed"]
         assert after[n]["history"][1]["reason"] == "found running at the start of a rerun"
     assert len(pending) == 1 and after[pending[0]]["attempts"] == 1
 
@@ -306,7 +308,7 @@ def test_a_signal_interrupts_the_running_jobs_and_a_rerun_resumes_them(space, si
     assert "Traceback" not in stderr
     entries = _by_name(out)
     statuses = [entries[n]["status"] for n in NAMES]
-    assert statuses == ["done", "interrupted", "interrupted", "pending"]
+    assert statuses == ["completed", "interrupted", "interrupted", "pending"]
     for n in NAMES[1:3]:
         assert entries[n]["reason"].startswith(f"interrupted by {name} at strain 0;")
         assert json.loads((out / n / "run.json").read_text())["status"] == "interrupted"
@@ -317,7 +319,7 @@ def test_a_signal_interrupts_the_running_jobs_and_a_rerun_resumes_them(space, si
     assert sorted(_started(again.stdout)) == sorted(NAMES[1:])
     entries = _by_name(out)
     assert [entries[n]["resumed"] for n in NAMES[1:]] == [True, True, False]
-    assert _history(entries[NAMES[1]]) == ["running", "interrupted", "running", "done"]
+    assert _history(entries[NAMES[1]]) == ["running", "interrupted", "running", "completed"]
     # The walls' speed does not change a quasi-static curve: each resumed job must give the
     # curve of its uninterrupted twin (job 0 ran through; job 3 ran after the rerun began).
     for resumed, twin in ((NAMES[1], NAMES[0]), (NAMES[2], NAMES[3])):
@@ -346,13 +348,13 @@ def test_failed_jobs_are_kept_apart_and_retried_on_request(space, ranks):
     proc = _batch(space, 2, *args, env=_env(space, FAIL=raising))
     assert proc.returncode == 1, proc.stderr
     entries = _by_name(out)
-    assert entries[good]["status"] == "done" and entries[good]["ranks"] == ranks
+    assert entries[good]["status"] == "completed" and entries[good]["ranks"] == ranks
     assert entries[raising]["status"] == "failed"
     assert entries[raising]["reason"].startswith("RuntimeError: injected failure on rank 0")
-    for n in newton:
-        assert entries[n]["status"] == "failed"
+    for n in newton:  # Newton gave up: stopped, at a strain
+        assert entries[n]["status"] == "stopped"
         assert entries[n]["reason"].startswith("stopped at strain 0 (target 0.05): Newton did")
-    assert "(failed: " in proc.stdout.splitlines()[-1]
+    assert "(not completed: " in proc.stdout.splitlines()[-1]
 
     skip = _batch(space, 2, *args)  # without --retry-failed: nothing runs
     assert skip.returncode == 1 and _started(skip.stdout) == []
@@ -363,8 +365,8 @@ def test_failed_jobs_are_kept_apart_and_retried_on_request(space, ranks):
     assert retry.returncode == 1  # the Newton jobs fail again: their scene did not change
     assert sorted(_started(retry.stdout)) == sorted([raising, *newton])
     entries = _by_name(out)
-    assert entries[raising]["status"] == "done" and entries[raising]["attempts"] == 2
-    assert all(entries[n]["status"] == "failed" and entries[n]["attempts"] == 2 for n in newton)
+    assert entries[raising]["status"] == "completed" and entries[raising]["attempts"] == 2
+    assert all(entries[n]["status"] == "stopped" and entries[n]["attempts"] == 2 for n in newton)
     # A stopped run leaves a checkpoint: the retry continues from it (and stops again).
     assert [entries[n]["resumed"] for n in (raising, *newton)] == [False, True, True]
     assert entries[good]["attempts"] == 1
@@ -437,7 +439,7 @@ def test_the_slurm_array_script_runs_one_job_per_task(space, tmp_path):
     stdout, stderr = first.communicate(timeout=TIMEOUT)
     assert first.returncode == 0, stderr
     entries = _by_name(out)
-    assert [entries[n]["status"] for n in NAMES] == ["pending", "pending", "done", "pending"]
+    assert [entries[n]["status"] for n in NAMES] == ["pending", "pending", "completed", "pending"]
     assert entries[NAMES[2]]["ranks"] == 1
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [NAMES[2]]
 
@@ -447,7 +449,7 @@ def test_the_slurm_array_script_runs_one_job_per_task(space, tmp_path):
         _, stderr = p.communicate(timeout=TIMEOUT)
         assert p.returncode == 0, stderr
     entries = _by_name(out)
-    assert [entries[n]["status"] for n in NAMES] == ["done", "done", "done", "pending"]
+    assert [entries[n]["status"] for n in NAMES] == [*["completed"] * 3, "pending"]
 
     mtime = (out / NAMES[2] / "run.json").stat().st_mtime_ns
     again = task(2)
@@ -491,9 +493,9 @@ def test_a_list_of_scene_files_runs_one_job_each(capsys):
     assert on_every_rank(status == 0)
     entries = _by_name(root / "o")
     assert on_every_rank(sorted(entries) == ["elastic", "plastic"])
-    assert on_every_rank(all(e["status"] == "done" for e in entries.values()))
+    assert on_every_rank(all(e["status"] == "completed" for e in entries.values()))
     assert on_every_rank(load_scene(root / "o" / "elastic" / "scene.toml").plastic is False)
-    assert on_every_rank(comm.rank > 0 or "2 jobs: 2 done" in out)
+    assert on_every_rank(comm.rank > 0 or "2 jobs: 2 completed" in out)
 
 
 def test_a_matrix_applies_to_each_listed_scene(tmp_path):

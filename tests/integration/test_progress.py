@@ -127,7 +127,7 @@ def _coordinate(monkeypatch, stderr):
     monkeypatch.setattr(sys, "stderr", stderr)
     try:
         coordinator = batch.Coordinator(plan, MPI.COMM_SELF, label="study")
-        result = dict(status="done", reason=None, wall_time_s=1.0, resumed=False, signal=0)
+        result = dict(status="completed", reason=None, wall_time_s=1.0, resumed=False, signal=0)
         first = coordinator.handle(0, None)
         second = coordinator.handle(0, {**result, "index": 0})
         last = coordinator.handle(0, {**result, "index": 1, "status": "failed", "reason": "boom"})
@@ -144,13 +144,13 @@ def test_jobs_progress_on_a_terminal_counts_finished_jobs(monkeypatch):
     stdout, stderr, entries = _coordinate(monkeypatch, FakeTerminal())
     states = [s.strip() for s in stderr.split("\r") if s.strip()]
     assert states[0].endswith("study: 0/2 jobs")
-    assert any(s.endswith("study: 1/2 jobs (1 running, 1 done)") for s in states), states
-    assert states[-1].endswith("study: 2/2 jobs (1 done, 1 failed)") and "100%" in states[-1]
+    assert any(s.endswith("study: 1/2 jobs (1 running, 1 completed)") for s in states), states
+    assert states[-1].endswith("study: 2/2 jobs (1 completed, 1 failed)") and "100%" in states[-1]
     lines = stdout.splitlines()
     assert lines[0] == "study: [1/2] a: started (rank 0)"
     assert "study: a: done in 1.0 s (1 of 2 finished)" in lines
     assert "study: b: failed in 1.0 s: boom (2 of 2 finished)" in lines
-    assert lines[-1].startswith("study: 2 jobs: 1 done, 1 failed (failed: b;")
+    assert lines[-1].startswith("study: 2 jobs: 1 completed, 1 failed (not completed: b;")
     assert entries["a"]["world_ranks"] == [0] and entries["b"]["status"] == "failed"
 
 

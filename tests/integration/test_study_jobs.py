@@ -92,13 +92,13 @@ def test_a_tiny_study_runs_through_the_manifest_and_a_rerun_skips_it(tiny, capsy
     status, stdout = _study(capsys, tiny, "--out", out)
     assert on_every_rank(status == 0), stdout
     doc = json.loads((out / "manifest.json").read_text())
-    assert doc["statuses"]["done"] == 2 and doc["ranks_per_job"] == 1
+    assert doc["statuses"]["completed"] == 2 and doc["ranks_per_job"] == 1
     assert doc["batch_file"] == str((tiny / "tiny.toml").resolve())
     entries = _by_name(out)
     assert list(entries) == NAMES
     for name, entry in entries.items():
         assert entry["folder"] == name and entry["attempts"] == 1 and entry["ranks"] == 1
-        assert _history(entry) == ["running", "done"] and entry["resumed"] is False
+        assert _history(entry) == ["running", "completed"] and entry["resumed"] is False
         assert json.loads((out / name / "run.json").read_text())["status"] == "completed"
         assert _curves(out / name)["strain"][-1] == pytest.approx(FINAL_STRAIN, rel=1e-12)
     started = [ln for ln in stdout.splitlines() if ": started (rank" in ln]
@@ -112,7 +112,7 @@ def test_a_tiny_study_runs_through_the_manifest_and_a_rerun_skips_it(tiny, capsy
     assert all(f"study: {n}: done before, skipped" in stdout for n in NAMES), stdout
     assert ": started (" not in stdout
     again = _by_name(out)
-    assert all(again[n]["attempts"] == 1 and _history(again[n]) == ["running", "done"]
+    assert all(again[n]["attempts"] == 1 and _history(again[n]) == ["running", "completed"]
                for n in NAMES)  # fmt: skip
     assert [(out / n / "run.json").stat().st_mtime_ns for n in NAMES] == mtimes
 
@@ -148,7 +148,7 @@ def test_an_interrupted_study_run_resumes_from_its_checkpoint(tiny, capsys, monk
     assert on_every_rank(status == 143), stdout
     assert not (out / "table1").exists()
     entries = _by_name(out)
-    assert [entries[n]["status"] for n in NAMES] == ["done", "interrupted"]
+    assert [entries[n]["status"] for n in NAMES] == ["completed", "interrupted"]
     assert entries[NAMES[1]]["reason"].startswith("interrupted by SIGTERM at strain 0.02;")
     assert (out / NAMES[1] / "checkpoint.h5").is_file()
     assert "stopped by SIGTERM: the same command continues" in stdout.splitlines()[-1]
@@ -162,9 +162,9 @@ def test_an_interrupted_study_run_resumes_from_its_checkpoint(tiny, capsys, monk
     entries = _by_name(out)
     assert entries[NAMES[0]]["attempts"] == 1
     resumed = entries[NAMES[1]]
-    assert resumed["status"] == "done" and resumed["resumed"] is True
+    assert resumed["status"] == "completed" and resumed["resumed"] is True
     assert resumed["attempts"] == 2
-    assert _history(resumed) == ["running", "interrupted", "running", "done"]
+    assert _history(resumed) == ["running", "interrupted", "running", "completed"]
     # the same scene run straight through, outside the study (here, on every rank)
     reference, _ = real_simulate(load_spec(tiny / "tiny.toml").runs[1].scene)
     forces = _curves(out / NAMES[1])
@@ -201,7 +201,7 @@ def test_a_failed_study_run_is_retried_only_on_request(tiny, capsys, monkeypatch
     status, stdout = _study(capsys, tiny, "--out", out, "--retry-failed")
     assert on_every_rank(status == 0), stdout
     entries = _by_name(out)
-    assert entries[NAMES[1]]["status"] == "done" and entries[NAMES[1]]["attempts"] == 2
+    assert entries[NAMES[1]]["status"] == "completed" and entries[NAMES[1]]["attempts"] == 2
     assert entries[NAMES[0]]["attempts"] == 1
     table = json.loads((out / "table1" / "table1.json").read_text())
     assert sorted(m["yield_stress"] for m in table["materials"]) == [100.0, 200.0]
@@ -259,7 +259,7 @@ def test_two_ranks_run_two_study_jobs_at_once(tmp_path):
     assert sum(": started (" in ln for ln in lines) == 2
     entries = _by_name(out)
     assert sorted(e["world_ranks"] for e in entries.values()) == [[0], [1]]
-    assert all(e["status"] == "done" and e["ranks"] == 1 for e in entries.values())
+    assert all(e["status"] == "completed" and e["ranks"] == 1 for e in entries.values())
     assert (out / "table1" / "table1.json").is_file()
 
 
@@ -273,7 +273,7 @@ def test_two_rank_study_jobs_split_again_for_richardson(tmp_path):
     _mpirun_study(tmp_path, "--out", str(out), "--ranks-per-job", "2", richardson=True)
     entries = _by_name(out)
     assert all(e["world_ranks"] == [0, 1] and e["ranks"] == 2 for e in entries.values())
-    assert all(e["status"] == "done" for e in entries.values())
+    assert all(e["status"] == "completed" for e in entries.values())
     scene = load_scene(out / NAMES[1] / "scene.toml")
     assert scene.stepping.richardson
     serial, _ = simulation.simulate(scene)
