@@ -28,12 +28,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np
 from mpi4py import MPI
 
-from sphere_triax.analysis.hardness_fit import load_curves
 from sphere_triax.analysis.truncated_sphere import (
     bulk_modulus,
     coalescence_force,
     elastic_asymptote_force,
 )
+from sphere_triax.curves import load_curves
 from sphere_triax.files import atomic_savefig
 from sphere_triax.scene import scene_from_dict
 from sphere_triax.simulation import simulate

@@ -367,7 +367,7 @@ class FitInput:
 
 
 def _read_fit_input(folder: Path) -> FitInput:
-    from sphere_triax.analysis.hardness_fit import load_curves  # noqa: PLC0415 (scipy)
+    from sphere_triax.curves import load_curves  # noqa: PLC0415 (h5py)
     from sphere_triax.scene import SceneError, load_scene, scene_to_toml  # noqa: PLC0415
 
     if not folder.is_dir():

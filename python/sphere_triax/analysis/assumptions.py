@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sphere_triax.curves import load_curves
 from sphere_triax.scene import AXES
 
-from .hardness_fit import load_curves
 from .truncated_sphere import engineering_strain, truncated_sphere_volume, wall_response
 
 __all__ = [

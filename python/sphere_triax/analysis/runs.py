@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sphere_triax.curves import load_curves
 from sphere_triax.scene import AXES, load_scene
 
-from .hardness_fit import Run, load_curves
+from .hardness_fit import Run
 from .truncated_sphere import bulk_modulus
 
 __all__ = ["MaterialRuns", "collect_runs", "find_material", "material_list"]

@@ -1,26 +1,24 @@
-"""Tests of the hardness fit and the curve reader. Units: mm, N, MPa."""
+"""Tests of the hardness fit. Units: mm, N, MPa."""
 
 import functools
 
-import h5py
 import numpy as np
 import pytest
 
 import independent_model as ref
 from sphere_triax.analysis import hardness_fit
 from sphere_triax.analysis.hardness_fit import (
-    CURVE_COLUMNS,
     Run,
     fit_hardness,
     fit_hardness_variant,
     fit_points,
-    load_curves,
     predict_forces,
 )
 from sphere_triax.analysis.truncated_sphere import (
     lateral_activation_distance,
     wall_response,
 )
+from sphere_triax.curves import Curves
 
 R0 = 0.5
 KAPPA = 10000.0 / (3 * (1 - 2 * 0.3))  # 8333.33 MPa
@@ -181,92 +179,13 @@ def test_fit_needs_points():
         Run(np.zeros((5, 3)), np.zeros((4, 3)), [True] * 3)
 
 
-def _columns(n=7):
+def test_run_from_curves_takes_d_f_and_the_other_columns():
     rng = np.random.default_rng(0)
-    cols = {name: rng.random(n) for name in CURVE_COLUMNS}
-    cols["step"] = np.arange(n, dtype=float)
-    return cols
-
-
-def test_load_curves_h5_root_and_group(tmp_path):
-    cols = _columns()
-    for layout in ("root", "group"):
-        run_dir = tmp_path / layout
-        run_dir.mkdir()
-        with h5py.File(run_dir / "curves.h5", "w") as f:
-            g = f if layout == "root" else f.create_group("curves")
-            for k, v in cols.items():
-                g.create_dataset(k, data=v)
-        cur = load_curves(run_dir)
-        for k, v in cols.items():
-            np.testing.assert_array_equal(cur[k], v)
-        np.testing.assert_array_equal(cur.d, np.c_[cols["d_x"], cols["d_y"], cols["d_z"]])
-        np.testing.assert_array_equal(cur.F, np.c_[cols["F_x"], cols["F_y"], cols["F_z"]])
-        run = Run.from_curves(cur, [True, False, True], layout)
-        assert run.d.shape == (7, 3) and run.walls.tolist() == [True, False, True]
-
-
-def test_load_curves_csv_and_precedence(tmp_path):
-    cols = _columns()
-    data = np.column_stack([cols[k] for k in CURVE_COLUMNS])
-    np.savetxt(
-        tmp_path / "curves.csv",
-        data,
-        delimiter=",",
-        header=",".join(CURVE_COLUMNS),
-        comments="",
-        fmt="%.17g",
-    )
-    cur = load_curves(tmp_path)
-    for k, v in cols.items():
-        np.testing.assert_array_equal(cur[k], v)
-    # an h5 file next to it takes precedence
-    with h5py.File(tmp_path / "curves.h5", "w") as f:
-        for k, v in cols.items():
-            f.create_dataset(k, data=2 * v)
-    np.testing.assert_array_equal(load_curves(tmp_path)["F_x"], 2 * cols["F_x"])
-    with pytest.raises(FileNotFoundError):
-        load_curves(tmp_path / "missing")
-    # a single data row still gives 1-D columns
-    one = tmp_path / "one"
-    one.mkdir()
-    (one / "curves.csv").write_text(",".join(CURVE_COLUMNS) + "\n" + ",".join(["1"] * 9) + "\n")
-    assert load_curves(one).d.shape == (1, 3)
-
-
-def test_load_curves_csv_comment_lines(tmp_path):
-    # Another code's CSV: '#' comment lines before the header and between data rows; and
-    # numpy.savetxt's default, a header written as '# d_x,d_y,...'.
-    cols = _columns()
-    rows = [",".join(f"{cols[k][i]:.17g}" for k in CURVE_COLUMNS) for i in range(7)]
-    lines = ["# written by another code", "# units: mm, N", ",".join(CURVE_COLUMNS)]
-    lines += rows[:3] + ["# a comment between data rows"] + rows[3:]
-    (tmp_path / "curves.csv").write_text("\n".join(lines) + "\n")
-    cur = load_curves(tmp_path)
-    for k, v in cols.items():
-        np.testing.assert_array_equal(cur[k], v)
-    hashed = tmp_path / "hashed_header"
-    hashed.mkdir()
-    lines = ["# " + ",".join(CURVE_COLUMNS), *rows]
-    (hashed / "curves.csv").write_text("\n".join(lines) + "\n")
-    np.testing.assert_array_equal(load_curves(hashed)["F_y"], cols["F_y"])
-
-
-def test_load_curves_csv_errors_name_the_file_and_line(tmp_path):
-    header = ",".join(CURVE_COLUMNS)
-    good = ",".join(["1"] * len(CURVE_COLUMNS))
-    cases = {
-        "bad_cell": [header, good, good.replace("1", "abc", 1)],
-        "short_row": [header, good, "1,2,3"],
-    }
-    for name, lines in cases.items():
-        run_dir = tmp_path / name
-        run_dir.mkdir()
-        (run_dir / "curves.csv").write_text("\n".join(lines) + "\n")
-        with pytest.raises(ValueError) as exc:
-            load_curves(run_dir)
-        msg = str(exc.value)
-        assert str(run_dir / "curves.csv") in msg and "line 3" in msg, msg
+    cols = {k: rng.random(7) for k in ("d_x", "d_y", "d_z", "F_x", "F_y", "F_z", "A_z")}
+    run = Run.from_curves(Curves(cols), [True, False, True], "r")
+    assert run.d.shape == (7, 3) and run.walls.tolist() == [True, False, True]
+    np.testing.assert_array_equal(run.F[:, 2], cols["F_z"])
+    np.testing.assert_array_equal(run.columns["A_z"], cols["A_z"])
 
 
 @pytest.mark.parametrize("variant", [False, True])
