@@ -13,7 +13,7 @@ load step (measured in the README). Reading, rank 0 sends each rank the values o
 The vertex coordinates of every cell are stored too, so a checkpoint of another mesh
 (another gmsh version, say) is refused instead of read into the wrong cells.
 
-Besides the fields the file holds the stepping state (:class:`~sphere_triax.stepping.
+Besides the fields the file holds the stepping state (:class:`~sphere_triax.records.
 LoadingState`: time, next sub-step, counters, the predictor's previous time), the records
 so far, the resolved scene, its digest and its run-folder format (scene.RUN_FORMAT), and the
 list of earlier resumes. It is written
@@ -33,6 +33,7 @@ import numpy as np
 from mpi4py import MPI
 
 from sphere_triax import compat
+from sphere_triax.records import LoadingState, ProblemState, StepRecord
 from sphere_triax.run_folder import (
     CHECKPOINT,
     CHECKPOINT_FORMAT,
@@ -40,8 +41,7 @@ from sphere_triax.run_folder import (
     scene_digest,
 )
 from sphere_triax.scene import RUN_FORMAT, SceneError, recorded_scene_from_text
-from sphere_triax.solver import ParticleProblem, ProblemState
-from sphere_triax.stepping import LoadingState, StepRecord
+from sphere_triax.solver import ParticleProblem
 
 #: The LoadingState counters stored as attributes (the rest is handled one by one).
 _COUNTERS = ("step", "newton_iterations", "substeps", "cutbacks", "failed_iterations")

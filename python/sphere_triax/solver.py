@@ -15,7 +15,6 @@ Units: mm, N, MPa, s.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import ufl
@@ -34,15 +33,8 @@ from sphere_triax.material import (
 from sphere_triax.measurements import ParticleMeasurements
 from sphere_triax.mesh import FACET_TAGS, OctantMesh
 from sphere_triax.newton import NewtonSolver, StepResult, choose_linear_solver, petsc_options
+from sphere_triax.records import ProblemState
 from sphere_triax.scene import Scene
-
-
-@dataclass
-class ProblemState:
-    """Everything that evolves during a run, as plain arrays (local to this rank)."""
-
-    time: float
-    arrays: dict[str, np.ndarray]
 
 
 class ParticleProblem:
@@ -234,4 +226,4 @@ class ParticleProblem:
         return out
 
 
-__all__ = ["ParticleProblem", "ProblemState", "StepResult"]
+__all__ = ["ParticleProblem", "StepResult"]

@@ -399,9 +399,9 @@ from sphere_triax import compat  # noqa: F401
 from mpi4py import MPI
 from sphere_triax import checkpoint
 from sphere_triax.mesh import build_octant
+from sphere_triax.records import LoadingState, StepRecord
 from sphere_triax.scene import load_scene
 from sphere_triax.solver import ParticleProblem
-from sphere_triax.stepping import LoadingState, StepRecord
 from test_restart import fill_known_values, known_records
 
 scene = load_scene(sys.argv[1])
@@ -442,7 +442,7 @@ def fill_known_values(problem) -> None:
 
 
 def known_records():
-    from sphere_triax.stepping import StepRecord
+    from sphere_triax.records import StepRecord
 
     return [
         StepRecord(
