@@ -28,6 +28,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np
 from mpi4py import MPI
 
+from sphere_triax.analysis.stages import write_stages
 from sphere_triax.analysis.truncated_sphere import (
     bulk_modulus,
     coalescence_force,
@@ -127,6 +128,7 @@ def main() -> None:
     for name, scene in scenes(args.coarse).items():
         outcome, _ = simulate(scene, args.out / name)
         if MPI.COMM_WORLD.rank == 0:
+            write_stages(args.out / name)  # stages.json, from the run's curves.h5
             print(f"{name}: {outcome.message}")
     if MPI.COMM_WORLD.rank == 0:
         plot(args.out)

@@ -241,8 +241,11 @@ def _prepare_run(args):
 
 
 def _run(args, comm) -> int:
+    from sphere_triax import after_run
+
     scene, mode = _decide_on_rank0(comm, lambda: _prepare_run(args))
-    if mode == "completed":
+    if mode == "completed":  # its stages, if a kill came between run.json and them
+        after_run.analyse(comm, lambda: after_run.finished((), [args.out]))
         if comm.rank == 0:
             print(f"sphere-triax: {args.out}: the run already completed; nothing to resume")
         return 0
@@ -255,6 +258,7 @@ def _run(args, comm) -> int:
         outcome, _ = simulate(
             scene, args.out, comm, dict(args.petsc_option), resume=mode == "resume", progress=bar
         )
+        after_run.analyse(comm, lambda: after_run.finished([args.out]))
     if outcome.interrupted:
         if comm.rank == 0:
             print(f"sphere-triax: {outcome.message}; results in {args.out}", file=sys.stderr)
@@ -461,7 +465,7 @@ def _study_preset(args, comm) -> int:
     resumed), then the fit of every run folder that holds curves."""
     from mpi4py import MPI
 
-    from sphere_triax import batch
+    from sphere_triax import after_run, batch
     from sphere_triax.study import preset_scenes
 
     where = f"study {args.preset}"
@@ -491,6 +495,7 @@ def _study_preset(args, comm) -> int:
 
     plan = _decide_on_rank0(comm, prepare)
     status = batch.run(plan, comm, label="study", quiet=args.quiet)
+    after_run.analyse(comm, lambda: after_run.batch_folders(plan))
     if status not in (0, EXIT_FAILURE):  # interrupted: the same command continues
         return status
 
@@ -518,7 +523,7 @@ def _study_preset(args, comm) -> int:
 def _batch(args, comm) -> int:
     from mpi4py import MPI
 
-    from sphere_triax import batch
+    from sphere_triax import after_run, batch
 
     if args.emit_slurm is not None and args.job is not None:
         raise UsageError("batch: --emit-slurm writes every job's task: give it without --job")
@@ -545,7 +550,11 @@ def _batch(args, comm) -> int:
         return None
 
     plan = _decide_on_rank0(comm, prepare)
-    return 0 if plan is None else batch.run(plan, comm)
+    if plan is None:
+        return 0
+    status = batch.run(plan, comm)
+    after_run.analyse(comm, lambda: after_run.batch_folders(plan))
+    return status
 
 
 COMMANDS = {"run": _run, "check": _check, "fit": _fit_command, "study": _study, "batch": _batch}

@@ -9,8 +9,10 @@ curves.h5 before curves.csv, so the CSV is never ahead of it), and field files g
 ``DIR/checkpoint.h5`` (checkpoint.py) is written after the curves; a completed run deletes
 it. ``DIR/run.json`` says whether the run completed, stopped or was interrupted, and why, and
 the run-folder format (``format``: scene.RUN_FORMAT, how its scene.toml reads); it is
-written last. A resumed run rewrites the curves from the checkpoint's records and writes
-its fields as a new segment (``fields_resume<n>.xdmf``: the partition may have changed).
+the last file the run writes (``DIR/stages.json`` is written after the run, from the
+folder's curves.h5 and scene.toml, by analysis.stages.write_stages). A resumed run rewrites
+the curves from the checkpoint's records and writes its fields as a new segment
+(``fields_resume<n>.xdmf``: the partition may have changed).
 Only rank 0 writes the small files, and a write that fails there raises
 :class:`~sphere_triax.files.OutputError` on every rank; the XDMF writer is collective. Of an
 earlier run in the same folder only the tool's own files are deleted (run_folder.py).
@@ -34,7 +36,6 @@ from dolfinx import io as dio
 from mpi4py import MPI
 
 from sphere_triax import __version__, checkpoint, compat, interrupt
-from sphere_triax.analysis.stages import stages_report
 from sphere_triax.files import OutputError, atomic_write_text
 from sphere_triax.run_folder import (
     CHECKPOINT,
@@ -355,9 +356,9 @@ class RunWriter:
         self._checkpoint_cost = self._checkpoint_end - start
 
     def finish(self, outcome, wall_time: float) -> None:
-        """Close the fields, then write the curves, the checkpoint, the stages and run.json
-        (a completed run then deletes its checkpoint), in that order: whatever a kill
-        interrupts, the files agree and the run can be resumed or is complete."""
+        """Close the fields, then write the curves, the checkpoint and run.json (a completed
+        run then deletes its checkpoint), in that order: whatever a kill interrupts, the
+        files agree and the run can be resumed or is complete."""
         if self._fields is not None:
             self._fields.close()
         self.comm.barrier()
@@ -374,15 +375,6 @@ class RunWriter:
 
     def _finish(self, outcome, status: str, wall_time: float) -> None:
         publish_fields(self.dir)
-        stages = stages_report(
-            self._columns(outcome.records),
-            self.scene.particle.radius,
-            self.scene.loading.rates,
-            self.scene.loading.walls,
-            self.scene.material.yield_stress,
-            self.problem.material_bulk_modulus,
-        )
-        atomic_write_text(self.dir / "stages.json", json.dumps(stages, indent=2) + "\n")
         last = outcome.records[-1]
         summary = {
             "format": RUN_FORMAT,

@@ -197,10 +197,6 @@ class ParticleProblem:
     def wall_forces(self) -> np.ndarray:
         return self.measurements.wall_forces()
 
-    @property
-    def material_bulk_modulus(self) -> float:
-        return NeoHookean(self.scene.material.young, self.scene.material.poisson).bulk_modulus
-
     def field_expressions(self) -> dict[str, ufl.core.expr.Expr]:
         """Scalar fields worth looking at (MPa, -): the writer projects them to DG0."""
         tau, F = self.kirchhoff, self.F

@@ -594,7 +594,7 @@ def mpirun_command() -> str | None:
 
 
 def worker_command(folder: Path, np: int = 1) -> list[str]:
-    cmd = [sys.executable, "-m", "sphere_triax.sweep", str(folder)]
+    cmd = [sys.executable, "-m", "sphere_triax.after_run", str(folder)]
     if np > 1:
         cmd = [mpirun_command() or "mpirun", "-n", str(np), *cmd]
     return cmd

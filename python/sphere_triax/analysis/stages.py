@@ -17,7 +17,10 @@ and keeps exceeding it to the end of the run. The force approaches the bulk asym
 the box there, F_i = p(J_box) 4 r_j r_k with the material's p(J) = kappa/2 (1/J - J)
 (the paper's Fig. 2b line, 4 r^2 kappa (1 - 8 r^3 / V0), is its linearised cube form).
 
-Pure numpy: works on any code's curves. Units: mm, N, MPa.
+Pure numpy: works on any code's curves (:func:`stages_report`). :func:`write_stages` writes
+a finished run folder's stages.json from its curves.h5 and its resolved scene, after the
+run (the command line's ``run``, ``batch`` and ``study``, the sweep's worker). Units: mm, N,
+MPa.
 """
 
 from __future__ import annotations
@@ -28,7 +31,17 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax.analysis.past_impingement import bulk_asymptote_forces
-from sphere_triax.analysis.truncated_sphere import coalescence_force, elastic_asymptote_force
+from sphere_triax.analysis.truncated_sphere import (
+    bulk_modulus,
+    coalescence_force,
+    elastic_asymptote_force,
+)
+from sphere_triax.curves import read_h5
+from sphere_triax.files import atomic_write_text
+from sphere_triax.run_folder import recorded_scene
+
+#: The file of a run folder that holds the stages (docs/run-folder.md).
+STAGES_FILE = "stages.json"
 
 #: Stiffening (ratio of slopes) that marks the onset of stage 4. The stage-3 slope of a
 #: coarse mesh scatters by a factor ~2 from step to step (contact nodes snapping on), so a
@@ -198,10 +211,36 @@ def box_fill_strain(direction) -> float | None:
     return 0.5 * (lo + hi)
 
 
+def run_stages(run_dir) -> dict:
+    """stages.json content of the run in ``run_dir``: from its curves.h5 (every column,
+    the coalescence flags among them) and its resolved scene.toml (radius, loading,
+    material). Raises OSError, SceneError, KeyError for a folder without them."""
+    run_dir = Path(run_dir)
+    scene = recorded_scene(run_dir)
+    m = scene.material
+    return stages_report(
+        read_h5(run_dir / "curves.h5"),
+        scene.particle.radius,
+        scene.loading.rates,
+        scene.loading.walls,
+        m.yield_stress,
+        float(bulk_modulus(m.young, m.poisson)),
+    )
+
+
+def write_stages(run_dir) -> Path:
+    """Write ``run_dir/stages.json`` (:func:`run_stages`) and return its path: the same bytes
+    for the same curves and scene, so it can be written again at any time. Plain file
+    I/O: call it on one process."""
+    path = Path(run_dir) / STAGES_FILE
+    atomic_write_text(path, json.dumps(run_stages(run_dir), indent=2) + "\n")
+    return path
+
+
 def read_stages(run_dir) -> dict | None:
     """A run folder's stages.json, or None if it has none (or an unreadable one)."""
     try:
-        return json.loads((Path(run_dir) / "stages.json").read_text())
+        return json.loads((Path(run_dir) / STAGES_FILE).read_text())
     except (OSError, ValueError):
         return None
 

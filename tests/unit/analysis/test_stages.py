@@ -1,7 +1,9 @@
 """Stage detection and the paper's estimates per loading (sphere_triax.analysis.stages)."""
 
 import inspect
+import json
 
+import h5py
 import numpy as np
 import pytest
 
@@ -9,9 +11,13 @@ from sphere_triax.analysis.stages import (
     box_fill_strain,
     loading_kind,
     paper_estimates,
+    read_stages,
     stages_report,
     step_stages,
+    write_stages,
 )
+from sphere_triax.material import NeoHookean
+from sphere_triax.scene import RUN_FORMAT, scene_from_dict, scene_to_toml
 
 R0 = 0.5
 SY = 100.0
@@ -130,3 +136,41 @@ def test_stages_report_uses_the_bulk_asymptote_of_the_box():
     rep = stages_report(c | {"d_z": s * R0 / 2}, R0, (1, 1, 0.5), ("x", "y", "z"), SY, KAPPA)
     assert rep["paper"]["void_filled_strain"] > 0.2
     assert "elastic_asymptote_at_final_strain" not in rep["paper"]
+
+
+def test_write_stages_reads_the_run_folder(tmp_path):
+    """stages.json from a run folder's curves.h5 and scene.toml: the report of those curves
+    with the scene's radius, loading and yield stress and the solver's bulk modulus
+    (material.NeoHookean, bit for bit), written as the run's writer wrote it."""
+    young, poisson = 12000.0, 0.35
+    scene = scene_from_dict(
+        {
+            "particle": {"radius": R0},
+            "material": {"young": young, "poisson": poisson, "yield_stress": SY},
+            "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.2, "steps": 20},
+        }
+    )
+    s = np.linspace(0, 0.2, 21)
+    cols = {
+        "step": np.arange(21),
+        "d_x": s * R0,
+        "d_y": s * R0,
+        "d_z": s * R0,
+        "F_x": 400 * s,
+        "F_y": 400 * s,
+        "F_z": 400 * s,
+        "plastic_volume_fraction": (s > 0.01).astype(float),
+        "coalesced_x-y": (s > 0.06).astype(int),
+        "coalesced_x-z": np.zeros(21, int),
+    }
+    (tmp_path / "scene.toml").write_text(scene_to_toml(scene))
+    (tmp_path / "run.json").write_text(json.dumps({"format": RUN_FORMAT, "status": "completed"}))
+    with h5py.File(tmp_path / "curves.h5", "w") as f:
+        for name, values in cols.items():
+            f.create_dataset(name, data=values)
+    kappa = NeoHookean(young, poisson).bulk_modulus
+    want = stages_report(cols, R0, (1.0, 1.0, 1.0), ("x", "y", "z"), SY, kappa)
+    assert "elastic_asymptote_at_final_strain" in want["paper"]  # kappa is used
+    path = write_stages(tmp_path)
+    assert path.read_text() == json.dumps(want, indent=2) + "\n"
+    assert read_stages(tmp_path) == want
