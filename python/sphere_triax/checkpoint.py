@@ -88,6 +88,19 @@ class StateLayout:
         self.scale = problem.octant.radius
 
 
+class StateSaver:
+    """The problem's side of a checkpoint, for the run's writer (output.RunWriter): its
+    state gathered to rank 0 with the stepping state and the records (:func:`gather_state`;
+    collective), on the layout built once here."""
+
+    def __init__(self, problem: ParticleProblem):
+        self.problem = problem
+        self.layout = StateLayout(problem)
+
+    def gather(self, loading: LoadingState, records: list[StepRecord], resumes: list[dict]):
+        return gather_state(self.problem, self.layout, loading, records, resumes)
+
+
 # ------------------------------------------------------------------------------ records
 def records_to_json(records: list[StepRecord]) -> str:
     """Exact text of the records (json writes floats by repr: they read back bit for bit)."""
@@ -352,6 +365,7 @@ __all__ = [
     "CheckpointError",
     "Restart",
     "StateLayout",
+    "StateSaver",
     "gather_state",
     "records_from_json",
     "records_to_json",

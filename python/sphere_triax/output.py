@@ -27,6 +27,7 @@ import subprocess
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -176,23 +177,44 @@ def records_to_columns(records, radius: float, fastest_axis: int) -> dict[str, n
     return cols
 
 
+@dataclass(frozen=True)
+class RunInfo:
+    """What curves.h5 and run.json record of the discretisation and the solver."""
+
+    num_cells: int  # of the octant
+    num_dofs: int  # of the displacement, global
+    linear_solver: str  # newton.NewtonSolver.linear_solver
+    petsc_options: dict[str, str]  # the SNES/KSP options the run was solved with
+
+
+@dataclass(frozen=True)
+class FieldSource:
+    """What the field files hold: the displacement and scalar fields (MPa, -) on the mesh,
+    integrated with the measure ``dx``."""
+
+    mesh: Any  # dolfinx.mesh.Mesh
+    dx: Any  # ufl.Measure
+    displacement: Any  # dolfinx.fem.Function
+    fields: dict[str, Any]  # name -> UFL expression
+
+
 class FieldWriter:
-    """Displacement and the scalar fields of the problem, in one XDMF file.
+    """The displacement and the scalar fields of a :class:`FieldSource`, in one XDMF file.
 
     Quadrature data cannot be written directly: each field is L2-projected to DG0, which for
     piecewise constants is the cell average (a diagonal mass matrix, assembled once)."""
 
-    def __init__(self, path: Path, problem, comm: MPI.Comm):
-        mesh = problem.octant.mesh
+    def __init__(self, path: Path, source: FieldSource, comm: MPI.Comm):
+        mesh = source.mesh
         W = fem.functionspace(mesh, ("DG", 0))
         w = ufl.TestFunction(W)
         self.num_owned = mesh.topology.index_map(3).size_local
-        volume = fem.assemble_vector(fem.form(w * problem.dx)).array[: self.num_owned]
+        volume = fem.assemble_vector(fem.form(w * source.dx)).array[: self.num_owned]
         self._inv_volume = 1.0 / volume
-        exprs = problem.field_expressions()
+        exprs = source.fields
         self._functions = {name: fem.Function(W, name=name) for name in exprs}
-        self._forms = {name: fem.form(e * w * problem.dx) for name, e in exprs.items()}
-        self.u = problem.u
+        self._forms = {name: fem.form(e * w * source.dx) for name, e in exprs.items()}
+        self.u = source.displacement
         self._file = dio.XDMFFile(comm, str(path), "w")
         self._file.write_mesh(mesh)
 
@@ -229,20 +251,25 @@ CHECKPOINT_BUDGET = 0.04
 
 class RunWriter:
     """Writes one run's folder; every method is called on all ranks. Only rank 0 writes the
-    small files; a failed write raises :class:`OutputError` on every rank. ``restart`` (a
+    small files; a failed write raises :class:`OutputError` on every rank.
+
+    ``info`` is what the files record of the discretisation; ``fields`` what the field files
+    hold (None: a scene with ``output.field_interval = 0``), ``saver`` what gathers the
+    state for checkpoints (None: ``output.checkpoint_interval = 0``). ``restart`` (a
     checkpoint.Restart) continues the folder of an earlier run instead of replacing it."""
 
     def __init__(
         self,
         out_dir: str | Path,
         scene: Scene,
-        problem,
         comm: MPI.Comm,
+        info: RunInfo,
+        fields: FieldSource | None = None,
+        saver: checkpoint.StateSaver | None = None,
         restart: checkpoint.Restart | None = None,
     ):
         self.dir = Path(out_dir)
         self.scene = scene
-        self.problem = problem
         self.comm = comm
         self.rank0 = comm.rank == 0
         self.restart = restart
@@ -251,11 +278,11 @@ class RunWriter:
             "package_version": __version__,
             "git_sha": git_sha() if self.rank0 else "",
             "dolfinx_version": compat.DOLFINX_VERSION,
-            "num_cells": problem.octant.num_cells,
-            "num_dofs": problem.num_dofs(),
+            "num_cells": info.num_cells,
+            "num_dofs": info.num_dofs,
             "mpi_size": comm.size,
-            "linear_solver": problem.newton.linear_solver,
-            "petsc_options": json.dumps(problem.newton.options, sort_keys=True),
+            "linear_solver": info.linear_solver,
+            "petsc_options": json.dumps(info.petsc_options, sort_keys=True),
         }
         self.resumes = [] if restart is None else list(restart.resumes)
         segment = None
@@ -273,13 +300,11 @@ class RunWriter:
             segment = comm.bcast(next_field_segment(self.dir) if self.rank0 else None, root=0)
         _on_rank0(comm, self._start)
         self._fields = None
-        if scene.output.field_interval > 0:
+        if fields is not None and scene.output.field_interval > 0:
             name = "fields.xdmf" if segment is None else f"fields_resume{segment}.xdmf"
-            self._fields = FieldWriter(self.dir / "fields.partial" / name, problem, comm)
+            self._fields = FieldWriter(self.dir / "fields.partial" / name, fields, comm)
         self._last_field_step = -1 if restart is None else restart.records[-1].step
-        self._checkpoints = None
-        if scene.output.checkpoint_interval > 0:
-            self._checkpoints = checkpoint.StateLayout(problem)
+        self._checkpoints = saver if scene.output.checkpoint_interval > 0 else None
         self._checkpoint_cost = 0.0  # s, the last checkpoint's (rank 0's clock)
         self._checkpoint_end = _time.perf_counter()
         if restart is not None:  # the curves as far as the checkpoint (they may be ahead)
@@ -348,9 +373,7 @@ class RunWriter:
             if not self.comm.bcast(due if self.rank0 else None, root=0):
                 return
         start = _time.perf_counter()
-        data = checkpoint.gather_state(
-            self.problem, self._checkpoints, loading, records, self.resumes
-        )
+        data = self._checkpoints.gather(loading, records, self.resumes)
         _on_rank0(self.comm, checkpoint.write_file, self.dir / CHECKPOINT, data)
         self._checkpoint_end = _time.perf_counter()
         self._checkpoint_cost = self._checkpoint_end - start

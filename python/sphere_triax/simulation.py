@@ -11,7 +11,7 @@ from mpi4py import MPI
 
 from sphere_triax import checkpoint, interrupt
 from sphere_triax.mesh import build_octant
-from sphere_triax.output import RunWriter
+from sphere_triax.output import FieldSource, RunInfo, RunWriter
 from sphere_triax.scene import Scene
 from sphere_triax.solver import ParticleProblem
 from sphere_triax.stepping import RunOutcome, Solve, run_loading
@@ -141,6 +141,27 @@ def _with_companion_note(outcome, scene) -> str:
     )
 
 
+def _writer(out_dir, scene, problem: ParticleProblem, comm, restart) -> RunWriter:
+    """The run's writer, given what it writes of the problem: the discretisation's size and
+    solver, the fields (if the scene writes them), the state for checkpoints (if it writes
+    them)."""
+    info = RunInfo(
+        num_cells=problem.octant.num_cells,
+        num_dofs=problem.num_dofs(),
+        linear_solver=problem.newton.linear_solver,
+        petsc_options=dict(problem.newton.options),
+    )
+    fields = None
+    if scene.output.field_interval > 0:
+        fields = FieldSource(
+            problem.octant.mesh, problem.dx, problem.u, problem.field_expressions()
+        )
+    saver = None
+    if scene.output.checkpoint_interval > 0:
+        saver = checkpoint.StateSaver(problem)
+    return RunWriter(out_dir, scene, comm, info, fields, saver, restart)
+
+
 def _simulate(
     scene,
     out_dir,
@@ -183,7 +204,7 @@ def _simulate(
             restart.loading.time,
             restart.mpi_size,
         )
-    writer = RunWriter(out_dir, scene, problem, comm, restart) if out_dir is not None else None
+    writer = _writer(out_dir, scene, problem, comm, restart) if out_dir is not None else None
     if progress is not None:
         progress.begin(scene, label, 0.0 if restart is None else restart.loading.time)
         if restart is not None:
