@@ -13,7 +13,7 @@ load step (measured in the README). Reading, rank 0 sends each rank the values o
 The vertex coordinates of every cell are stored too, so a checkpoint of another mesh
 (another gmsh version, say) is refused instead of read into the wrong cells.
 
-Besides the fields the file holds the stepping state (:class:`~sphere_triax.stepping.
+Besides the fields the file holds the stepping state (:class:`~sphere_triax.records.
 LoadingState`: time, next sub-step, counters, the predictor's previous time), the records
 so far, the resolved scene, its digest and its run-folder format (scene.RUN_FORMAT), and the
 list of earlier resumes. It is written
@@ -33,6 +33,7 @@ import numpy as np
 from mpi4py import MPI
 
 from sphere_triax import compat
+from sphere_triax.records import LoadingState, ProblemState, StepRecord
 from sphere_triax.run_folder import (
     CHECKPOINT,
     CHECKPOINT_FORMAT,
@@ -40,8 +41,7 @@ from sphere_triax.run_folder import (
     scene_digest,
 )
 from sphere_triax.scene import RUN_FORMAT, SceneError, recorded_scene_from_text
-from sphere_triax.solver import ParticleProblem, ProblemState
-from sphere_triax.stepping import LoadingState, StepRecord
+from sphere_triax.solver import ParticleProblem
 
 #: The LoadingState counters stored as attributes (the rest is handled one by one).
 _COUNTERS = ("step", "newton_iterations", "substeps", "cutbacks", "failed_iterations")
@@ -86,6 +86,19 @@ class StateLayout:
         self.cell_keys = np.asarray(mesh.topology.original_cell_index[:num_cells], np.int64)
         self.cell_vertices = mesh.geometry.x[nodes[:num_cells, :4]]
         self.scale = problem.octant.radius
+
+
+class StateSaver:
+    """The problem's side of a checkpoint, for the run's writer (output.RunWriter): its
+    state gathered to rank 0 with the stepping state and the records (:func:`gather_state`;
+    collective), on the layout built once here."""
+
+    def __init__(self, problem: ParticleProblem):
+        self.problem = problem
+        self.layout = StateLayout(problem)
+
+    def gather(self, loading: LoadingState, records: list[StepRecord], resumes: list[dict]):
+        return gather_state(self.problem, self.layout, loading, records, resumes)
 
 
 # ------------------------------------------------------------------------------ records
@@ -352,6 +365,7 @@ __all__ = [
     "CheckpointError",
     "Restart",
     "StateLayout",
+    "StateSaver",
     "gather_state",
     "records_from_json",
     "records_to_json",

@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import math
 import os
+import platform
 from dataclasses import dataclass
+from pathlib import Path
 
 from sphere_triax.scene import Scene
 from sphere_triax.size_field import size_zones
@@ -169,3 +171,13 @@ def physical_memory_mb() -> float | None:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()

@@ -15,7 +15,6 @@ Units: mm, N, MPa, s.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import ufl
@@ -34,15 +33,8 @@ from sphere_triax.material import (
 from sphere_triax.measurements import ParticleMeasurements
 from sphere_triax.mesh import FACET_TAGS, OctantMesh
 from sphere_triax.newton import NewtonSolver, StepResult, choose_linear_solver, petsc_options
+from sphere_triax.records import ProblemState
 from sphere_triax.scene import Scene
-
-
-@dataclass
-class ProblemState:
-    """Everything that evolves during a run, as plain arrays (local to this rank)."""
-
-    time: float
-    arrays: dict[str, np.ndarray]
 
 
 class ParticleProblem:
@@ -205,10 +197,6 @@ class ParticleProblem:
     def wall_forces(self) -> np.ndarray:
         return self.measurements.wall_forces()
 
-    @property
-    def material_bulk_modulus(self) -> float:
-        return NeoHookean(self.scene.material.young, self.scene.material.poisson).bulk_modulus
-
     def field_expressions(self) -> dict[str, ufl.core.expr.Expr]:
         """Scalar fields worth looking at (MPa, -): the writer projects them to DG0."""
         tau, F = self.kirchhoff, self.F
@@ -234,4 +222,4 @@ class ParticleProblem:
         return out
 
 
-__all__ = ["ParticleProblem", "ProblemState", "StepResult"]
+__all__ = ["ParticleProblem", "StepResult"]

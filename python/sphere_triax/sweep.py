@@ -66,37 +66,25 @@ from pathlib import Path
 from typing import Any
 
 from sphere_triax import interrupt
+from sphere_triax.estimate import cpu_model
 from sphere_triax.files import atomic_write_text
-from sphere_triax.run_folder import recorded_scene, run_format
-from sphere_triax.runs.ledger import (
-    LEDGER,
-    LedgerError,
-    RunRecord,
-    make_row,
-    read_ledger,
-    record_from_folder,
-    record_from_row,
-    write_ledger,
-)
+from sphere_triax.runs.ledger import COST, LEDGER, is_done, ledger_rows, run_state
 from sphere_triax.runs.overrides import SpecError
 from sphere_triax.runs.spec import (
-    FIT_POINT,
     Run,
     Spec,
     load_spec,
 )
 from sphere_triax.scene import (
     Scene,
-    SceneError,
     load_scene,
-    recorded_scene_from_text,
     scene_from_dict,
     scene_to_toml,
 )
 
 #: A sweep is a spec with [loadings]; its runs are the spec's runs.
 Sweep, SweepRun, SweepError = Spec, Run, SpecError
-INPUT, COST, LOG = "sweep_input.toml", "sweep.json", "sweep.log"
+INPUT, LOG = "sweep_input.toml", "sweep.log"
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -105,87 +93,6 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 # ------------------------------------------------------------------------------ running
-def run_state(out: Path, run: SweepRun) -> dict[str, Any] | None:
-    """The run's sweep.json if its folder holds a finished run (run.json) of the same
-    resolved scene and that sweep.json; None if it has to be run."""
-    folder = Path(out) / run.folder
-    try:
-        status = json.loads((folder / "run.json").read_text())["status"]
-        cost = json.loads((folder / COST).read_text())
-        # Compared as parsed scenes, not as text: a key added later with a default that
-        # keeps the old behaviour must not invalidate the finished runs, nor old names (a
-        # key whose default changed is read as the run made it: scene.FORMAT_1_VALUES).
-        if recorded_scene(folder) != run.scene:
-            return None
-        if recorded_scene_from_text(cost["scene"], run_format(folder)) != run.scene:
-            return None
-        if cost.get("status") != status:
-            return None
-    except (OSError, ValueError, KeyError, TypeError, SceneError):  # TOMLDecodeError: a ValueError
-        return None
-    return cost
-
-
-def finished(out: Path, run: SweepRun, strains, rows=None) -> RunRecord | None:
-    """The record of ``run`` finished in DIR (``out``) or in the ledger's ``rows``,
-    completed ones first (a run that stopped in DIR but completed in the ledger is the
-    latter); None if neither has it."""
-    found = []
-    cost = run_state(out, run)
-    if cost is not None:
-        found.append(record_from_folder(run, Path(out) / run.folder, cost, strains))
-    if rows and run.name in rows:
-        record = record_from_row(run, rows[run.name])
-        if record is not None:
-            found.append(record)
-    done = [r for r in found if r.completed]
-    return (done or found or [None])[0]
-
-
-def is_done(out: Path, run: SweepRun, rows=None) -> bool:
-    """Completed in DIR, or completed in the ledger's ``rows``."""
-    cost = run_state(out, run)
-    if cost is not None and cost["status"] == "completed":
-        return True
-    record = record_from_row(run, rows[run.name]) if rows and run.name in rows else None
-    return record is not None and record.completed
-
-
-def ledger_rows(results: Path | None) -> dict[str, dict[str, Any]]:
-    """The rows of RESULTS/ledger.jsonl (none without RESULTS)."""
-    if results is None:
-        return {}
-    try:
-        return read_ledger(Path(results) / LEDGER)
-    except LedgerError as e:
-        raise SweepError(str(e)) from None
-
-
-def keep_runs(sweep: Sweep, out: Path, results: Path) -> int:
-    """Write a ledger row into RESULTS/ledger.jsonl for every run of ``sweep`` finished in
-    DIR (the [fit] runs keep their files too); a completed row is replaced only by a
-    completed run (a run that stopped in DIR must not overwrite it). The rows of runs that
-    are not in DIR, or not in the sweep, stay. Returns the number of rows written."""
-    rows = ledger_rows(results)
-    changed = 0
-    for run in (*sweep.runs, *sweep.fit_runs):
-        cost = run_state(out, run)
-        if cost is None:
-            continue
-        mine = record_from_row(run, rows[run.name]) if run.name in rows else None
-        if mine is not None and mine.completed and cost["status"] != "completed":
-            continue
-        record = record_from_folder(run, Path(out) / run.folder, cost, sweep.strains)
-        row = make_row(record, keep_files=run.point == FIT_POINT)
-        if rows.get(run.name) != row:
-            rows[run.name] = row
-            changed += 1
-    if changed:
-        Path(results).mkdir(parents=True, exist_ok=True)
-        write_ledger(Path(results) / LEDGER, rows)
-    return changed
-
-
 def mpirun_command() -> str | None:
     here = Path(sys.executable).parent
     for name in ("mpirun", "mpiexec"):
@@ -195,7 +102,7 @@ def mpirun_command() -> str | None:
 
 
 def worker_command(folder: Path, np: int = 1) -> list[str]:
-    cmd = [sys.executable, "-m", "sphere_triax.sweep", str(folder)]
+    cmd = [sys.executable, "-m", "sphere_triax.after_run", str(folder)]
     if np > 1:
         cmd = [mpirun_command() or "mpirun", "-n", str(np), *cmd]
     return cmd
@@ -332,16 +239,6 @@ def run_sweep(
 
 
 # ------------------------------------------------------------------------------- worker
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def run_cost(scene: Scene, outcome, problem, wall: float, comm) -> dict[str, Any]:
     """What one sweep run cost, over every run it made (a Richardson run: both), reduced
     over ranks: the slowest rank's times, the largest process's peak memory."""

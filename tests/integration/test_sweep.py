@@ -762,8 +762,8 @@ def test_a_finished_run_survives_a_new_defaulted_key(tmp_path):
     """run_state compares the recorded scene as a parsed scene: a sweep.json written before
     a key existed (its scene text lacks the key, whose default keeps the old behaviour)
     still counts as done; a recorded scene that differs in a value does not."""
+    from sphere_triax.runs.ledger import is_done
     from sphere_triax.scene import scene_to_toml
-    from sphere_triax.sweep import is_done
 
     (tmp_path / "s.toml").write_text(GOOD)
     (run,) = load_sweep(tmp_path / "s.toml").runs
@@ -793,8 +793,8 @@ def test_a_recorded_scene_without_a_behaviour_key_is_read_as_run(tmp_path, key, 
     then, so it is a finished run of a scene naming that value and not of one asking for
     today's default (which a plain parse would say). In a folder of format 2 the same text
     reads with today's default."""
+    from sphere_triax.runs.ledger import is_done
     from sphere_triax.scene import RUN_FORMAT, scene_to_toml
-    from sphere_triax.sweep import is_done
 
     section = "stepping" if key == "cutback_factor" else "newton"
     for value, done in ((recorded, True), (asked, False)):
@@ -821,9 +821,8 @@ def test_a_stopped_run_does_not_replace_a_completed_row(tmp_path):
     was (and the run counts as done); a completed one replaces it; the same run again
     leaves the file untouched. A [fit] run's row keeps its files, which restore writes back
     byte for byte."""
-    from sphere_triax.runs.ledger import restore
+    from sphere_triax.runs.ledger import is_done, keep_runs, restore
     from sphere_triax.scene import scene_to_toml
-    from sphere_triax.sweep import is_done, keep_runs
 
     (tmp_path / "s.toml").write_text(GOOD)
     sweep = load_sweep(tmp_path / "s.toml")

@@ -3,7 +3,7 @@ reference, its cost, the Pareto set, a markdown table, a JSON file and a log-log
 
 It reads the run folders only (curves.csv, run.json, sweep.json), so a sweep run in parts
 gets one table; a run missing from DIR is read from its row in RESULTS/ledger.jsonl
-(runs/ledger.py, sweep.keep_runs), so the committed ledger rebuilds the front. No DOLFINx
+(runs/ledger.py: keep_runs), so the committed ledger rebuilds the front. No DOLFINx
 (numpy, the analytic model; front_report.py writes the table and the plot).
 
 Reference, per loading. The anchor is the finest point: the most estimated dofs (mesh
@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sphere_triax.runs.ledger import RunRecord, restore
+from sphere_triax.runs.ledger import RunRecord, finished, restore
+from sphere_triax.runs.spec import Spec as Sweep
 from sphere_triax.scene import Scene
-from sphere_triax.sweep import Sweep, finished
 
 from .front_reference import (
     Reference,

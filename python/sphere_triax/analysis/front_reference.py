@@ -10,8 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sphere_triax.runs.ledger import RunRecord
+from sphere_triax.runs.spec import Run as SweepRun
+from sphere_triax.runs.spec import Spec as Sweep
 from sphere_triax.scene import Scene
-from sphere_triax.sweep import Sweep, SweepRun
 
 RunResult = RunRecord
 

@@ -15,8 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from sphere_triax.estimate import cpu_model
 from sphere_triax.files import atomic_copy, atomic_savefig, atomic_write_text
-from sphere_triax.sweep import Sweep, cpu_model, keep_runs, ledger_rows
+from sphere_triax.runs.ledger import keep_runs, ledger_rows
+from sphere_triax.runs.spec import Spec as Sweep
 
 from .front import FIT_TABLE, Front, build_front
 from .front_reference import StepSeries, _abs_pct, _pct, moving_walls
@@ -266,7 +268,7 @@ def plot_front(front: Front, path: Path | None = None):
 
 def write_front(sweep: Sweep, out: Path, command: str, results: Path | None = None):
     """front.md, front.json and front.png in ``out`` (and copied to ``results``, whose
-    ledger first gets a row for every run finished in ``out``: sweep.keep_runs)."""
+    ledger first gets a row for every run finished in ``out``: runs.ledger.keep_runs)."""
     out = Path(out)
     if results is not None:
         keep_runs(sweep, out, Path(results))

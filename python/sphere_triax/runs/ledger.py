@@ -10,7 +10,7 @@ fits (the [fit] runs) also keeps its small files, so the fit can be made again f
 ledger alone (:func:`restore`). Units: mm, N, MPa, s.
 
 A row counts as a finished run of a scene when its recorded scene equals that scene, as
-a run folder does (sweep.run_state). Rows are written sorted by run name, one per line,
+a run folder does (:func:`run_state`). Rows are written sorted by run name, one per line,
 and the file is replaced atomically.
 """
 
@@ -26,6 +26,9 @@ from typing import Any
 import numpy as np
 
 from sphere_triax.files import atomic_write_text
+from sphere_triax.run_folder import recorded_scene, run_format
+from sphere_triax.runs.overrides import SpecError
+from sphere_triax.runs.spec import FIT_POINT
 from sphere_triax.scene import (
     RUN_FORMAT,
     SECTIONS,
@@ -39,6 +42,7 @@ from sphere_triax.scene import (
 )
 
 LEDGER = "ledger.jsonl"
+COST = "sweep.json"  # what a sweep's run cost, beside its run folder's files
 #: What a row keeps of sweep.json: everything the front shows or sums.
 COST_KEYS = (
     "status",
@@ -255,8 +259,96 @@ def write_ledger(path: str | Path, rows: dict[str, dict[str, Any]]) -> Path:
     return atomic_write_text(path, text)
 
 
+# ------------------------------------------------------------------ finished runs
+def run_state(out: Path, run: Any) -> dict[str, Any] | None:
+    """The run's sweep.json if its folder holds a finished run (run.json) of the same
+    resolved scene and that sweep.json; None if it has to be run."""
+    folder = Path(out) / run.folder
+    try:
+        status = json.loads((folder / "run.json").read_text())["status"]
+        cost = json.loads((folder / COST).read_text())
+        # Compared as parsed scenes, not as text: a key added later with a default that
+        # keeps the old behaviour must not invalidate the finished runs, nor old names (a
+        # key whose default changed is read as the run made it: scene.FORMAT_1_VALUES).
+        if recorded_scene(folder) != run.scene:
+            return None
+        if recorded_scene_from_text(cost["scene"], run_format(folder)) != run.scene:
+            return None
+        if cost.get("status") != status:
+            return None
+    except (OSError, ValueError, KeyError, TypeError, SceneError):  # TOMLDecodeError: a ValueError
+        return None
+    return cost
+
+
+def finished(out: Path, run: Any, strains, rows=None) -> RunRecord | None:
+    """The record of ``run`` finished in DIR (``out``) or in the ledger's ``rows``,
+    completed ones first (a run that stopped in DIR but completed in the ledger is the
+    latter); None if neither has it."""
+    found = []
+    cost = run_state(out, run)
+    if cost is not None:
+        found.append(record_from_folder(run, Path(out) / run.folder, cost, strains))
+    if rows and run.name in rows:
+        record = record_from_row(run, rows[run.name])
+        if record is not None:
+            found.append(record)
+    done = [r for r in found if r.completed]
+    return (done or found or [None])[0]
+
+
+def is_done(out: Path, run: Any, rows=None) -> bool:
+    """Completed in DIR, or completed in the ledger's ``rows``."""
+    cost = run_state(out, run)
+    if cost is not None and cost["status"] == "completed":
+        return True
+    record = record_from_row(run, rows[run.name]) if rows and run.name in rows else None
+    return record is not None and record.completed
+
+
+def ledger_rows(results: Path | None) -> dict[str, dict[str, Any]]:
+    """The rows of RESULTS/ledger.jsonl (none without RESULTS)."""
+    if results is None:
+        return {}
+    try:
+        return read_ledger(Path(results) / LEDGER)
+    except LedgerError as e:
+        raise SpecError(str(e)) from None
+
+
+def keep_runs(sweep: Any, out: Path, results: Path) -> int:
+    """Write a ledger row into RESULTS/ledger.jsonl for every run of ``sweep`` finished in
+    DIR (the [fit] runs keep their files too); a completed row is replaced only by a
+    completed run (a run that stopped in DIR must not overwrite it). The rows of runs that
+    are not in DIR, or not in the sweep, stay. Returns the number of rows written."""
+    rows = ledger_rows(results)
+    changed = 0
+    for run in (*sweep.runs, *sweep.fit_runs):
+        cost = run_state(out, run)
+        if cost is None:
+            continue
+        mine = record_from_row(run, rows[run.name]) if run.name in rows else None
+        if mine is not None and mine.completed and cost["status"] != "completed":
+            continue
+        record = record_from_folder(run, Path(out) / run.folder, cost, sweep.strains)
+        row = make_row(record, keep_files=run.point == FIT_POINT)
+        if rows.get(run.name) != row:
+            rows[run.name] = row
+            changed += 1
+    if changed:
+        Path(results).mkdir(parents=True, exist_ok=True)
+        write_ledger(Path(results) / LEDGER, rows)
+    return changed
+
+
 __all__ = [
+    "COST",
     "LEDGER",
+    "finished",
+    "is_done",
+    "keep_runs",
+    "ledger_rows",
+    "run_state",
     "LedgerError",
     "RunRecord",
     "make_row",
