@@ -17,7 +17,9 @@ record updates those scenes alone, a check compares those alone and says how man
 same_numbers.md (what was run, on which machine, how long it took). ``check`` runs the same
 parts again and compares them with the recorded numbers: a curve agrees when every force
 differs by at most ``--rtol`` (1e-10) times the curve's largest force, H and RMS when they
-differ by at most ``--rtol`` relative; it writes same_numbers_check.md and exits 1 on any
+differ by at most ``--rtol`` relative; it writes same_numbers_check.md (``--store NAME``:
+the record NAME.json, NAME.md and NAME_check.md: a record holds for the machine it was made
+on, since another CPU's BLAS and MUMPS kernels move the last digits) and exits 1 on any
 disagreement, a missing run or a different number of rows. Newton iteration totals are
 compared and listed too (a different count with the same forces is reported, not failed).
 """
@@ -231,6 +233,13 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=ROOT / "results" / "same_numbers")
     ap.add_argument("--rtol", type=float, default=1e-10)
     ap.add_argument(
+        "--store",
+        default="same_numbers",
+        metavar="NAME",
+        help="the record: benchmarks/results/NAME.json and NAME.md (a check writes "
+        "NAME_check.md); one per machine, since another CPU's libraries move the last digits",
+    )
+    ap.add_argument(
         "--scenes",
         nargs="+",
         default=(),
@@ -239,7 +248,7 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     command = "benchmarks/same_numbers.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    store = RESULTS / "same_numbers.json"
+    store = RESULTS / f"{args.store}.json"
     numbers, seconds = run_parts(args.only, args.work, tuple(args.scenes))
 
     if args.mode == "record":
@@ -261,7 +270,7 @@ def main(argv=None) -> int:
         store.write_text(json.dumps(recorded, separators=(",", ":")) + "\n")
         lines = header("The numbers every restructuring must keep", command)
         lines += [
-            "Recorded into `same_numbers.json` (per part: the commit and date it was recorded at):",
+            f"Recorded into `{store.name}` (per part: the commit and date it was recorded at):",
             "",
         ]
         for part in PARTS:
@@ -279,7 +288,7 @@ def main(argv=None) -> int:
             *timing_lines({p: meta[p]["seconds"] for p in PARTS if p in meta}),
             "",
         ]
-        (RESULTS / "same_numbers.md").write_text("\n".join(lines))
+        (RESULTS / f"{args.store}.md").write_text("\n".join(lines))
         print("\n".join(lines))
         return 0
 
@@ -299,7 +308,7 @@ def main(argv=None) -> int:
         lines += [f"Scenes: {len(numbers.get('scenes', {}))} of {total} (`--scenes`).", ""]
     lines += [*result, ""]
     lines += ["Time:", *timing_lines(seconds), ""]
-    (RESULTS / "same_numbers_check.md").write_text("\n".join(lines))
+    (RESULTS / f"{args.store}_check.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return 1 if failures else 0
 

@@ -391,8 +391,7 @@ def _estimated_seconds(scene) -> float:
 def _prepare_sweep(args):
     from sphere_triax.estimate import estimate, physical_memory_mb
     from sphere_triax.run_folder import check_writable
-    from sphere_triax.runs.spec import select
-    from sphere_triax.sweep import load_sweep, mpirun_command
+    from sphere_triax.sweep import load_sweep, mpirun_command, select
 
     if args.np < 1:
         raise UsageError(f"--np {args.np}: must be >= 1")

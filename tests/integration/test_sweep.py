@@ -27,8 +27,7 @@ from sphere_triax.analysis.front_report import plot_front
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
 from sphere_triax.runs.ledger import LEDGER, read_ledger, row_scene
 from sphere_triax.runs.overrides import point_name
-from sphere_triax.runs.spec import select
-from sphere_triax.sweep import SweepError, load_sweep
+from sphere_triax.sweep import SweepError, load_sweep, select
 
 serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="runs its own processes")
 

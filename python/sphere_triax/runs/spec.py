@@ -478,29 +478,3 @@ def _fit_runs(path: Path, table: Any, base, points, first: int) -> tuple[Run, ..
         folder = Path(FIT_POINT) / run
         runs.append(Run(FIT_POINT, label, scene, folder, first + len(runs)))
     return tuple(runs)
-
-
-def select(spec: Spec, only=(), part: str | None = None) -> list[Run]:
-    """The runs of ``--part k/n`` (every n-th run of the file's order, from the k-th) that
-    ``--only`` names (point, loading or point/loading names)."""
-    runs = list(spec.jobs)
-    if part is not None:
-        m = re.fullmatch(r"(\d+)/(\d+)", part.strip())
-        if not m or not 1 <= int(m[1]) <= int(m[2]):
-            raise SpecError(f"--part {part}: expected K/N with 1 <= K <= N, e.g. 1/3")
-        k, n = int(m[1]), int(m[2])
-        runs = runs[k - 1 :: n]
-    if only:
-        names = set()
-        for name in only:
-            known = (
-                name in spec.points
-                or name in spec.loadings
-                or any(name in (r.name, r.point) for r in spec.jobs)
-            )
-            if not known:
-                some = ", ".join(list(spec.points)[:6]) + (", ..." if len(spec.points) > 6 else "")
-                raise SpecError(f"--only {name}: no such point, loading or point/loading ({some})")
-            names.add(name)
-        runs = [r for r in runs if {r.point, r.loading, r.name} & names]
-    return runs
