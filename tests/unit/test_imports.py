@@ -47,7 +47,7 @@ LAYERS = {
     "run": ("curves", "run_folder", "checkpoint", "output", "simulation"),
     "engine": ("batch", "sweep", "study", "runs"),
     "analysis": ("analysis",),
-    "cli": ("cli", "after_run"),
+    "cli": ("cli", "commands", "after_run"),
 }
 ORDER = tuple(LAYERS)
 LAYER_OF = {module: layer for layer, modules in LAYERS.items() for module in modules}
