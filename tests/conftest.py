@@ -85,6 +85,41 @@ def coarse_uniaxial(final_strain: float, steps: int, material=None, contact=None
     )  # fmt: skip
 
 
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return repr(value)
+
+
+def small_scene_toml(
+    final_strain: float,
+    steps: int,
+    mesh: dict,
+    *,
+    rates=(0.0, 0.0, 1.0),
+    walls=("z",),
+    yield_stress: float | None = 100.0,
+    **sections,
+) -> str:
+    """The text of the tests' small scene files (for `sphere-triax run` and batches): the
+    uniaxial (z) loading unless ``rates`` and ``walls`` say otherwise, sy 100 MPa (None:
+    elastic), the ``mesh`` keys given and the other ``sections`` as tables of keys; every
+    other key at its default. One key per line, so that a test can replace one."""
+    tables = {"material": {} if yield_stress is None else {"yield_stress": yield_stress},
+              "loading": {"rates": list(rates), **({"walls": list(walls)} if walls else {}),
+                          "final_strain": final_strain, "steps": steps},
+              "mesh": mesh, **sections}  # fmt: skip
+    lines = []
+    for name, table in tables.items():
+        if table:
+            lines += [f"[{name}]", *(f"{k} = {_toml(v)}" for k, v in table.items())]
+    return "\n".join(lines) + "\n"
+
+
 def on_every_rank(flag) -> bool:
     """True when ``flag`` holds on every rank (what a rank-safe assertion asserts)."""
     return MPI.COMM_WORLD.allreduce(bool(flag), op=MPI.LAND)

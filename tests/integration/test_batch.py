@@ -30,6 +30,7 @@ from conftest import (
     mpirun_is_openmpi,
     on_every_rank,
     signal_ranks,
+    small_scene_toml,
 )
 from sphere_triax.batch import RUN_LOCK, load_batch
 from sphere_triax.cli import main
@@ -38,24 +39,13 @@ from sphere_triax.scene import load_scene
 
 # Uniaxial plastic P1 at 0.25 mm (the contact reaches the coarse facets past strain ~0.03):
 # two reported steps of one sub-step each, about a second per job once the forms exist.
-SCENE = """
-[material]
-yield_stress = 100.0
-[loading]
-rates = [0.0, 0.0, 1.0]
-walls = ["z"]
-final_strain = 0.1
-steps = 2
-[mesh]
-size = 0.25
-pole_size = 0.25
-degree = 1
-[stepping]
-max_strain_increment = 0.05
-max_cutbacks = 0
-[output]
-field_interval = 1
-"""
+SCENE = small_scene_toml(
+    0.1,
+    2,
+    {"size": 0.25, "pole_size": 0.25, "degree": 1},
+    stepping={"max_strain_increment": 0.05, "max_cutbacks": 0},
+    output={"field_interval": 1},
+)
 
 FOUR = """
 base = "scene.toml"

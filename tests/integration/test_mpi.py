@@ -9,51 +9,25 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import VENV_BIN, mpirun
+from conftest import VENV_BIN, mpirun, small_scene_toml
 
 pytestmark = pytest.mark.mpi
 
 SCENES = {
-    "elastic": """
-[loading]
-rates = [1.0, 1.0, 1.0]
-final_strain = 0.02
-steps = 2
-[mesh]
-size = 0.1
-pole_size = 0.04
-""",
-    "richardson": """
-[material]
-yield_stress = 100.0
-[loading]
-rates = [0.0, 0.0, 1.0]
-walls = ["z"]
-final_strain = 0.04
-steps = 2
-[mesh]
-size = 0.15
-pole_size = 0.05
-[stepping]
-max_strain_increment = 0.01
-richardson = true
-[output]
-field_interval = 1
-""",
-    "plastic": """
-[material]
-yield_stress = 100.0
-[loading]
-rates = [1.0, 0.5, 1.0]
-final_strain = 0.06
-steps = 3
-[mesh]
-size = 0.12
-pole_size = 0.12
-[output]
-field_interval = 1
-""",
-}
+    "elastic": small_scene_toml(
+        0.02, 2, {"size": 0.1, "pole_size": 0.04}, rates=(1.0, 1.0, 1.0), walls=(),
+        yield_stress=None,
+    ),
+    "richardson": small_scene_toml(
+        0.04, 2, {"size": 0.15, "pole_size": 0.05},
+        stepping={"max_strain_increment": 0.01, "richardson": True},
+        output={"field_interval": 1},
+    ),
+    "plastic": small_scene_toml(
+        0.06, 3, {"size": 0.12, "pole_size": 0.12}, rates=(1.0, 0.5, 1.0), walls=(),
+        output={"field_interval": 1},
+    ),
+}  # fmt: skip
 
 
 def _run(cmd, cwd):

@@ -20,30 +20,20 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import VENV_BIN, make_shared_tmp, mpirun, on_every_rank
+from conftest import VENV_BIN, make_shared_tmp, mpirun, on_every_rank, small_scene_toml
 from sphere_triax import batch
 from sphere_triax.cli import main
 from sphere_triax.progress import force_text
 from sphere_triax.scene import Scene
 
 # Uniaxial plastic P1 at 0.25 mm: two reported steps of one sub-step each (seconds).
-SCENE = """
-[material]
-yield_stress = 100.0
-[loading]
-rates = [0.0, 0.0, 1.0]
-walls = ["z"]
-final_strain = 0.1
-steps = 2
-[mesh]
-size = 0.25
-pole_size = 0.25
-degree = 1
-[stepping]
-max_strain_increment = 0.05
-[output]
-field_interval = 0
-"""
+SCENE = small_scene_toml(
+    0.1,
+    2,
+    {"size": 0.25, "pole_size": 0.25, "degree": 1},
+    stepping={"max_strain_increment": 0.05},
+    output={"field_interval": 0},
+)
 SUBSTEP_LINE = re.compile(r"^step \d+ strain [0-9.]+: converged \(reason -?\d+\) in \d+ Newton")
 ETA = re.compile(r"\d\d:\d\d<(\d\d:\d\d|\?)")  # tqdm's elapsed<remaining
 

@@ -41,6 +41,7 @@ from conftest import (
     mpirun,
     mpirun_is_openmpi,
     signal_ranks,
+    small_scene_toml,
     stop_halfway_and_resume,
 )
 from sphere_triax.cli import main
@@ -53,23 +54,13 @@ pytestmark = [
 ]
 
 # Uniaxial and plastic (first yield at step 1), two sub-steps of 0.005 per reported step.
-SCENE = """
-[material]
-yield_stress = 100.0
-[loading]
-rates = [0.0, 0.0, 1.0]
-walls = ["z"]
-final_strain = 0.05
-steps = 5
-[mesh]
-size = 0.15
-degree = 2
-[stepping]
-max_strain_increment = 0.005
-[output]
-field_interval = 2
-checkpoint_interval = 2
-"""
+SCENE = small_scene_toml(
+    0.05,
+    5,
+    {"size": 0.15, "degree": 2},
+    stepping={"max_strain_increment": 0.005},
+    output={"field_interval": 2, "checkpoint_interval": 2},
+)
 #: The sub-step to 0.04 (from 0.035: the second of reported step 4) is the slow one.
 SLOW_AT = 0.04
 

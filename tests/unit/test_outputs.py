@@ -10,26 +10,13 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import REPO, make_shared_tmp
+from conftest import REPO, make_shared_tmp, small_scene_toml
 from sphere_triax import compat
 from sphere_triax.cli import main
 from sphere_triax.output import CSV_COLUMNS, ESTIMATE_COLUMNS, SCHEMA, column_units
 from sphere_triax.scene import load_scene
 
-SCENE = """
-[material]
-yield_stress = 100.0
-[loading]
-rates = [0.0, 0.0, 1.0]
-walls = ["z"]
-final_strain = 0.04
-steps = 2
-[mesh]
-size = 0.15
-pole_size = 0.15
-[output]
-field_interval = 1
-"""
+SCENE = small_scene_toml(0.04, 2, {"size": 0.15, "pole_size": 0.15}, output={"field_interval": 1})
 
 
 @pytest.fixture(scope="module")

@@ -28,19 +28,7 @@ def study(args, comm) -> int:
         raise UsageError(
             f"study {args.preset}: neither a preset ({', '.join(PRESETS)}) nor a .toml spec file"
         )
-    if args.preset not in PRESETS and load_spec(args.preset, what="study file").loadings:
-        given = {
-            "--ranks-per-job": args.ranks_per_job is not None,
-            "--retry-failed": args.retry_failed,
-        }
-        misplaced = [k for k, v in given.items() if v]
-        if misplaced:
-            raise UsageError(
-                f"study {args.preset}: {', '.join(misplaced)}: only for a preset or a spec "
-                "without [loadings] (a sweep runs each run as a process of its own: --np)"
-            )
-        return sweep(args, comm)
-    given = {
+    sweep_options = {
         "--only": args.only,
         "--part": args.part,
         "--results": args.results,
@@ -48,13 +36,21 @@ def study(args, comm) -> int:
         "--dry-run": args.dry_run,
         "--no-warm-up": args.no_warm_up,
     }
+    batch_options = {"--ranks-per-job": args.ranks_per_job is not None}
+    batch_options["--retry-failed"] = args.retry_failed
+    if args.preset not in PRESETS and load_spec(args.preset, what="study file").loadings:
+        _refuse(args.preset, batch_options, "only for a preset or a spec without [loadings] "
+                "(a sweep runs each run as a process of its own: --np)")  # fmt: skip
+        return sweep(args, comm)
+    _refuse(args.preset, sweep_options, "only for a sweep file (a spec with [loadings])")
+    return study_preset(args, comm)
+
+
+def _refuse(what: str, given: dict, rule: str) -> None:
+    """One line naming the options given that ``what`` does not take."""
     misplaced = [k for k, v in given.items() if v]
     if misplaced:
-        raise UsageError(
-            f"study {args.preset}: {', '.join(misplaced)}: only for a sweep file (a spec "
-            "with [loadings])"
-        )
-    return study_preset(args, comm)
+        raise UsageError(f"study {what}: {', '.join(misplaced)}: {rule}")
 
 
 def estimated_seconds(scene) -> float:
