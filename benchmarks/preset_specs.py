@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from sphere_triax.analysis.truncated_sphere import bulk_modulus, wall_response
+from sphere_triax.scene import toml_value
 
 PRESETS_DIR = Path(__file__).resolve().parents[1] / "python" / "sphere_triax" / "presets"
 MATERIALS = ((100.0, 0.3), (100.0, 0.4), (200.0, 0.3), (200.0, 0.4))  # (sy MPa, nu)
@@ -87,16 +88,7 @@ def _label(rates) -> str:
 
 
 def _table(values: dict) -> str:
-    def text(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return f'"{v}"'
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(text(x) for x in v) + "]"
-        return repr(float(v)) if isinstance(v, float) else str(v)
-
-    return "{" + ", ".join(f"{k} = {text(v)}" for k, v in values.items()) + "}"
+    return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in values.items()) + "}"
 
 
 def preset_text(name: str) -> str:

@@ -26,7 +26,13 @@ from mpi4py import MPI  # noqa: E402
 
 from sphere_triax import compat  # noqa: E402,F401  (loads dolfinx_solver before petsc4py)
 from sphere_triax.files import read_toml  # noqa: E402
-from sphere_triax.scene import SECTION_TYPES, Scene, SceneError, scene_from_dict  # noqa: E402
+from sphere_triax.scene import (  # noqa: E402
+    SECTION_TYPES,
+    Scene,
+    SceneError,
+    scene_from_dict,
+    toml_value,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
@@ -85,16 +91,6 @@ def coarse_uniaxial(final_strain: float, steps: int, material=None, contact=None
     )  # fmt: skip
 
 
-def _toml(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f'"{value}"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    return repr(value)
-
-
 def small_scene_toml(
     final_strain: float,
     steps: int,
@@ -116,7 +112,7 @@ def small_scene_toml(
     lines = []
     for name, table in tables.items():
         if table:
-            lines += [f"[{name}]", *(f"{k} = {_toml(v)}" for k, v in table.items())]
+            lines += [f"[{name}]", *(f"{k} = {toml_value(v)}" for k, v in table.items())]
     return "\n".join(lines) + "\n"
 
 

@@ -52,7 +52,7 @@ from .sections import (
     Scene,
     SceneError,
     Stepping,
-    _toml_value,
+    toml_value,
 )
 
 __all__ = [
@@ -89,6 +89,7 @@ __all__ = [
     "scene_from_dict",
     "scene_to_dict",
     "scene_to_toml",
+    "toml_value",
 ]
 
 
@@ -200,8 +201,8 @@ def scene_to_toml(scene: Scene) -> str:
         nested = {k: v for k, v in table.items() if isinstance(v, dict)}
         for k, v in table.items():
             if k not in nested:
-                lines.append(f"{k} = {_toml_value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
         for k, v in nested.items():
             lines.append(f"\n[{name}.{k}]")
-            lines.extend(f'"{kk}" = {_toml_value(vv)}' for kk, vv in v.items())
+            lines.extend(f'"{kk}" = {toml_value(vv)}' for kk, vv in v.items())
     return "\n".join(lines) + "\n"

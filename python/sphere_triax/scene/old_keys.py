@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .checks import _fail, _short
-from .sections import SceneError, _toml_value
+from .sections import SceneError, toml_value
 
 #: Where each key of the old ``[solver]`` section is now (a scene giving ``[solver]``
 #: loads, with a note per key).
@@ -61,7 +61,7 @@ OLD_SECTIONS = ("solver",)
 def _toml_text(value: Any) -> str:
     """A value as a scene file writes it (true, 4, "x"), for a message."""
     try:
-        return _toml_value(list(value) if isinstance(value, tuple) else value)
+        return toml_value(list(value) if isinstance(value, tuple) else value)
     except TypeError:
         return _short(value)
 

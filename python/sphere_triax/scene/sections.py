@@ -322,7 +322,10 @@ SECTIONS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Scene))
 SECTION_TYPES: dict[str, type] = {f.name: f.default_factory for f in dataclasses.fields(Scene)}
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """A value as a TOML literal (a tuple as a list)."""
+    if isinstance(v, tuple):
+        v = list(v)
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int | float):
@@ -330,5 +333,5 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {v!r} as TOML")
