@@ -28,12 +28,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import numpy as np
 from mpi4py import MPI
 
+from sphere_triax.analysis.model_limit import coalescence_force, elastic_asymptote_force
 from sphere_triax.analysis.stages import write_stages
-from sphere_triax.analysis.truncated_sphere import (
-    bulk_modulus,
-    coalescence_force,
-    elastic_asymptote_force,
-)
+from sphere_triax.analysis.truncated_sphere import bulk_modulus
 from sphere_triax.curves import load_curves
 from sphere_triax.files import atomic_savefig
 from sphere_triax.scene import scene_from_dict

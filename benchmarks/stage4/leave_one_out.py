@@ -14,7 +14,8 @@ import numpy as np
 
 import sphere_triax.compat  # noqa: F401  (before any DOLFINx/PETSc import)
 from sphere_triax.analysis.hardness_fit import fit_hardness
-from sphere_triax.analysis.past_impingement import extended_response, fit_extended
+from sphere_triax.analysis.past_impingement import extended_response
+from sphere_triax.analysis.past_impingement_fit import fit_extended
 from sphere_triax.analysis.runs import collect_runs
 
 

@@ -31,7 +31,8 @@ import numpy as np
 from sphere_triax.curves import load_curves
 from sphere_triax.scene import AXES
 
-from .truncated_sphere import engineering_strain, truncated_sphere_volume, wall_response
+from .model_limit import engineering_strain
+from .truncated_sphere import truncated_sphere_volume, wall_response
 
 __all__ = [
     "AssumptionRow",

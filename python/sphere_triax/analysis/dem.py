@@ -9,7 +9,7 @@ from pathlib import Path
 from sphere_triax.files import atomic_write_text
 
 from .fits import FIT_RANGE_NOTE, Table1Result
-from .past_impingement import extended_law_text
+from .past_impingement_fit import extended_law_text
 from .report import jsonable, variant_dict
 
 __all__ = ["dem_law_text", "write_dem_parameters"]

@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 from .hardness_fit import predict_forces
-from .past_impingement import extended_response, fit_extended
+from .past_impingement import extended_response
+from .past_impingement_fit import fit_extended
 from .runs import MaterialRuns
 from .stages import STAGE_NAMES, read_stages, step_stages
 

@@ -17,9 +17,10 @@ from sphere_triax.scene import AXES
 
 from .fits import Table1Result
 from .hardness_fit import fit_hardness
+from .model_limit import engineering_strain, model_limit
 from .report import jsonable
 from .runs import collect_runs, find_material, material_list
-from .truncated_sphere import engineering_strain, model_limit, wall_response
+from .truncated_sphere import wall_response
 
 __all__ = ["plot_fig3"]
 

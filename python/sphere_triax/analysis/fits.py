@@ -24,11 +24,12 @@ from .assumptions import AssumptionRow, assumption_rows, has_assumption_columns
 from .extension_report import material_extension
 from .geometric_hardness import GeometricFit, fit_geometric_hardness
 from .hardness_fit import HardnessFit, VariantFit, fit_hardness, fit_hardness_variant
+from .model_limit import model_limit
 from .paper import paper_reference
 from .rms_definitions import material_rms_definitions
 from .runs import MaterialKey, MaterialRuns, collect_runs, find_material, material_list
 from .sensitivity import normalise_sets, sensitivity
-from .truncated_sphere import CONSISTENCY_MODES, model_limit
+from .truncated_sphere import CONSISTENCY_MODES
 
 __all__ = ["FIT_RANGE_NOTE", "MDR_SHAPE", "RMS_NOTE", "MaterialTable", "Table1Result", "table1"]
 

@@ -31,7 +31,8 @@ from scipy import optimize, stats
 
 from sphere_triax.curves import Curves
 
-from .truncated_sphere import StrainDependentHardness, engineering_strain, wall_response
+from .model_limit import engineering_strain
+from .truncated_sphere import StrainDependentHardness, wall_response
 
 __all__ = [
     "HardnessFit",

@@ -30,12 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sphere_triax.analysis.model_limit import coalescence_force, elastic_asymptote_force
 from sphere_triax.analysis.past_impingement import bulk_asymptote_forces
-from sphere_triax.analysis.truncated_sphere import (
-    bulk_modulus,
-    coalescence_force,
-    elastic_asymptote_force,
-)
+from sphere_triax.analysis.truncated_sphere import bulk_modulus
 from sphere_triax.curves import read_h5
 from sphere_triax.files import atomic_write_text
 from sphere_triax.run_folder import recorded_scene

@@ -22,7 +22,7 @@ This module only gathers the entry points; each concern has its own module:
 ``table1_markdown``    table1.md
 ``fig3``               Fig. 3
 ``dem``                the DEM parameter files
-``truncated_sphere``   the model, with ``model_limit`` and ``engineering_strain``
+``truncated_sphere``   the model; ``model_limit``: its limit, ``engineering_strain``, Sec. 4
 =====================  ==============================================================
 """
 

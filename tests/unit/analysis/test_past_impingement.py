@@ -31,12 +31,10 @@ from extended_reference import (
     synthetic_run,
 )
 from sphere_triax.analysis import past_impingement as pi
+from sphere_triax.analysis import past_impingement_fit as pif
 from sphere_triax.analysis.hardness_fit import Run
-from sphere_triax.analysis.truncated_sphere import (
-    elastic_asymptote_force,
-    model_limit,
-    wall_response,
-)
+from sphere_triax.analysis.model_limit import elastic_asymptote_force, model_limit
+from sphere_triax.analysis.truncated_sphere import wall_response
 from sphere_triax.material import NeoHookean
 
 
@@ -227,7 +225,7 @@ def test_synthetic_curve_goes_deep_into_stage_4(synthetic):
 
 
 def test_fit_recovers_A_and_b_at_known_H(synthetic):
-    fit = pi.fit_extended(synthetic, R0, KAPPA, H_TRUE, start=(0.4, 0.5, 0.25))
+    fit = pif.fit_extended(synthetic, R0, KAPPA, H_TRUE, start=(0.4, 0.5, 0.25))
     # the reference and the package agree to ~1e-12 relative (areas, volume, brentq/Newton at
     # 1e-15); A and b are recovered to the optimiser's termination
     assert fit.void_amplitude == pytest.approx(A_TRUE, rel=1e-6)
@@ -244,7 +242,7 @@ def test_fit_recovers_A_and_b_at_known_H(synthetic):
 
 
 def test_fit_recovers_H_A_and_b_together(synthetic):
-    fit = pi.fit_extended(synthetic, R0, KAPPA, None, start=(0.5, 0.4, 0.25))
+    fit = pif.fit_extended(synthetic, R0, KAPPA, None, start=(0.5, 0.4, 0.25))
     assert fit.H == pytest.approx(H_TRUE, rel=1e-6)
     assert fit.void_amplitude == pytest.approx(A_TRUE, rel=1e-5)
     assert fit.void_pressure_scale == pytest.approx(B_TRUE, rel=1e-5)
@@ -260,7 +258,7 @@ def with_deviator():
 
 
 def test_fit_recovers_A_b_and_gamma(with_deviator):
-    fit = pi.fit_extended(
+    fit = pif.fit_extended(
         with_deviator,
         R0,
         KAPPA,
@@ -334,11 +332,11 @@ def test_fit_without_points_past_impingement_says_so():
     d = np.linspace(0, 0.1, 11)[:, None] * R0 * np.ones(3)
     F = wall_response(d, np.ones(3, bool), R0, H_TRUE, KAPPA).forces
     with pytest.raises(ValueError, match="too few points past impingement"):
-        pi.fit_extended([Run(d, F, np.ones(3, bool))], R0, KAPPA, H_TRUE)
+        pif.fit_extended([Run(d, F, np.ones(3, bool))], R0, KAPPA, H_TRUE)
 
 
 def test_dem_text_describes_the_law():
-    text = pi.extended_law_text()
+    text = pif.extended_law_text()
     for part in (
         "J_c + A exp(-p(J_c)/(b H)) = J_box",
         "p(J) = kappa/2 (1/J - J)",

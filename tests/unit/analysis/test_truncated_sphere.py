@@ -5,20 +5,22 @@ import pytest
 
 import independent_model as ref
 from sphere_triax.analysis import truncated_sphere as ts
+from sphere_triax.analysis.model_limit import (
+    cavity_model_force,
+    coalescence_force,
+    elastic_asymptote_force,
+    engineering_strain,
+    model_limit,
+)
 from sphere_triax.analysis.truncated_sphere import (
     StrainDependentHardness,
     bulk_modulus,
-    cavity_model_force,
-    coalescence_force,
     consistency_difference,
     consistency_epsilon,
     contact_forces,
-    elastic_asymptote_force,
-    engineering_strain,
     impingement_free,
     lateral_activation_distance,
     mean_pressure,
-    model_limit,
     solve_contacts,
     strain_dependent_hardness,
     truncated_sphere_radius,
