@@ -243,7 +243,10 @@ CASES = [
     ),
     (
         "study-retry-on-a-sweep",
-        {"sweep.toml": "base = 'ok.toml'\n"},
+        {
+            "sweep.toml": "[loadings]\nu = {rates = [0, 0, 1.0], walls = ['z']}\n[[point]]\n"
+            "'mesh.size' = 0.2\n"
+        },
         ["study", "sweep.toml", "--out", "out", "--retry-failed"],
         ("--retry-failed", "only for a preset"),
     ),

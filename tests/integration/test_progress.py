@@ -138,7 +138,7 @@ def test_jobs_progress_on_a_terminal_counts_finished_jobs(monkeypatch):
     assert states[-1].endswith("study: 2/2 jobs (1 completed, 1 failed)") and "100%" in states[-1]
     lines = stdout.splitlines()
     assert lines[0] == "study: [1/2] a: started (rank 0)"
-    assert "study: a: done in 1.0 s (1 of 2 finished)" in lines
+    assert "study: a: completed in 1.0 s (1 of 2 finished)" in lines
     assert "study: b: failed in 1.0 s: boom (2 of 2 finished)" in lines
     assert lines[-1].startswith("study: 2 jobs: 1 completed, 1 failed (not completed: b;")
     assert entries["a"]["world_ranks"] == [0] and entries["b"]["status"] == "failed"
