@@ -45,9 +45,12 @@ check: lint
 	$(PYTEST) tests/unit
 
 # What CI runs: lint, the unit and integration tiers, Table 1 at the ci preset, and the
-# 2-rank part; the hard cases and the Hertz verification are in test-slow.
+# 2-rank part; the hard cases and the Hertz verification are in test-slow. The serial part
+# runs in two pytest workers (pytest-xdist, one test file to a worker: a file's fixtures
+# are shared by its tests), since most of its tests use one core.
+XDIST ?= -n 2 --dist loadfile
 test: lint
-	$(PYTEST) -m "not hard_cases and not slow" $(PYTEST_ARGS) tests
+	$(PYTEST) $(XDIST) -m "not hard_cases and not slow" $(PYTEST_ARGS) tests
 	$(MPI_PYTEST)
 
 test-mpi: setup

@@ -35,7 +35,7 @@ if [ "$system" = 1 ]; then
     fi
     "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-build-isolation \
         --no-deps -e .
-    "$venv/bin/python" -m pip install -q --disable-pip-version-check pytest ruff \
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check pytest pytest-xdist ruff \
         sphinx myst-parser
     "$venv/bin/python" -c 'import tqdm' 2>/dev/null ||
         "$venv/bin/python" -m pip install -q --disable-pip-version-check tqdm
