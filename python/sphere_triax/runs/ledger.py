@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from sphere_triax.files import atomic_write_text
-from sphere_triax.run_folder import recorded_scene, run_format
+from sphere_triax.run_folder import existing_results, recorded_scene, run_format
 from sphere_triax.runs.overrides import SpecError
 from sphere_triax.runs.spec import FIT_POINT
 from sphere_triax.scene import (
@@ -260,18 +260,36 @@ def write_ledger(path: str | Path, rows: dict[str, dict[str, Any]]) -> Path:
 
 
 # ------------------------------------------------------------------ finished runs
-def run_state(out: Path, run: Any) -> dict[str, Any] | None:
-    """The run's sweep.json if its folder holds a finished run (run.json) of the same
-    resolved scene and that sweep.json; None if it has to be run."""
-    folder = Path(out) / run.folder
+def folder_state(folder: Path, scene: Scene) -> str:
+    """What ``folder`` holds for ``scene``, the one check of a finished run: the run.json
+    status of a run of ``scene`` (``completed``, ``stopped``, ``interrupted``), ``other`` (a
+    completed run of another scene), ``unfinished`` (the tool's files of a run without a
+    readable run.json, or of an unfinished run of another scene) or ``empty``. The scenes
+    are compared parsed, not as text: a key added later with a default that keeps the old
+    behaviour must not invalidate the finished runs, nor old names (a key whose default
+    changed is read as the run made it: scene.FORMAT_1_VALUES)."""
+    if not existing_results(folder):
+        return "empty"
     try:
-        status = json.loads((folder / "run.json").read_text())["status"]
+        status = json.loads((folder / "run.json").read_text(encoding="utf-8"))["status"]
+        same = recorded_scene(folder) == scene
+    except (OSError, ValueError, KeyError, TypeError, SceneError):
+        return "unfinished"
+    if not same:
+        return "other" if status == "completed" else "unfinished"
+    return str(status)
+
+
+def run_state(out: Path, run: Any) -> dict[str, Any] | None:
+    """The run's sweep.json if its folder holds a finished run (completed or stopped:
+    :func:`folder_state`) of the same resolved scene and that sweep.json, of the same scene
+    and status; None if it has to be run."""
+    folder = Path(out) / run.folder
+    status = folder_state(folder, run.scene)
+    if status not in ("completed", "stopped"):
+        return None
+    try:
         cost = json.loads((folder / COST).read_text())
-        # Compared as parsed scenes, not as text: a key added later with a default that
-        # keeps the old behaviour must not invalidate the finished runs, nor old names (a
-        # key whose default changed is read as the run made it: scene.FORMAT_1_VALUES).
-        if recorded_scene(folder) != run.scene:
-            return None
         if recorded_scene_from_text(cost["scene"], run_format(folder)) != run.scene:
             return None
         if cost.get("status") != status:
@@ -345,6 +363,7 @@ __all__ = [
     "COST",
     "LEDGER",
     "finished",
+    "folder_state",
     "is_done",
     "keep_runs",
     "ledger_rows",

@@ -20,12 +20,11 @@ from sphere_triax.files import atomic_write_text, umask_mode
 from sphere_triax.run_folder import (
     RunFolderError,
     check_writable,
-    existing_results,
-    recorded_scene,
 )
+from sphere_triax.runs.ledger import folder_state
 from sphere_triax.runs.overrides import SpecError
 from sphere_triax.runs.spec import Run, Spec, load_spec, spec_of_scenes
-from sphere_triax.scene import Scene, SceneError
+from sphere_triax.scene import Scene
 
 MANIFEST = "manifest.json"
 MANIFEST_LOCK = "manifest.lock"  # flock: one read-modify-write of the manifest at a time
@@ -69,24 +68,6 @@ def batch_of_scenes(scenes: dict[str, Scene], ranks_per_job: int = 1) -> Batch:
 
 def utc_now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
-
-
-def folder_state(folder: Path, scene: Scene) -> str:
-    """``completed`` (a completed run of ``scene``), ``other`` (a completed run of another scene),
-    ``unfinished`` (the tool's files of a run that did not complete) or ``empty``."""
-    if not existing_results(folder):
-        return "empty"
-    try:
-        status = json.loads((folder / "run.json").read_text(encoding="utf-8"))["status"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return "unfinished"
-    if status != "completed":
-        return "unfinished"
-    try:
-        same = recorded_scene(folder) == scene
-    except SceneError:
-        return "unfinished"
-    return "completed" if same else "other"
 
 
 _held_locks: dict[str, int] = {}  # lock file -> fd, kept open while this process runs jobs
