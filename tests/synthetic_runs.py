@@ -16,6 +16,18 @@ R0, E = 0.5, 10000.0
 STRAINS = np.linspace(0.0, 0.2, 21)
 
 
+def write_curves_csv(folder, cols: dict) -> None:
+    """curves.csv of ``cols`` (name -> column), full precision, as the tool writes it."""
+    np.savetxt(
+        folder / "curves.csv",
+        np.column_stack(list(cols.values())),
+        delimiter=",",
+        header=",".join(cols),
+        comments="",
+        fmt="%.17g",
+    )
+
+
 def model_curves(H, nu, rates, strains):
     """d proportional to the rates, F of the model at hardness H (0 where it has no root)."""
     d = np.asarray(strains)[:, None] * R0 * np.asarray(rates, float) / max(rates)
@@ -50,14 +62,7 @@ def write_run(
                 f.create_dataset(k, data=v)
             f.attrs["status"] = status or "running"
     else:
-        np.savetxt(
-            folder / "curves.csv",
-            np.column_stack(list(cols.values())),
-            delimiter=",",
-            header=",".join(cols),
-            comments="",
-            fmt="%.17g",
-        )
+        write_curves_csv(folder, cols)
     if fields:
         (folder / "fields").mkdir()
         (folder / "fields" / "fields.xdmf").write_text("<Xdmf/>\n")

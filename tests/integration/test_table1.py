@@ -31,6 +31,7 @@ from sphere_triax.analysis.table1 import (
     write_table1,
 )
 from sphere_triax.analysis.truncated_sphere import bulk_modulus
+from synthetic_runs import write_curves_csv
 from table1_files import check_table1_files
 
 R0 = 0.5
@@ -109,15 +110,7 @@ def write_run(folder, sy, nu, rates, H, fmt="csv", minimal=False, **scene_kw):
             for k, v in cols.items():
                 f.create_dataset(k, data=v)
     else:
-        data = np.column_stack(list(cols.values()))
-        np.savetxt(
-            folder / "curves.csv",
-            data,
-            delimiter=",",
-            header=",".join(cols),
-            comments="",
-            fmt="%.17g",
-        )
+        write_curves_csv(folder, cols)
     return folder
 
 

@@ -27,6 +27,7 @@ from sphere_triax.analysis.dem import write_dem_parameters
 from sphere_triax.analysis.fits import table1
 from sphere_triax.analysis.report import result_dict, write_table1
 from sphere_triax.analysis.truncated_sphere import wall_response
+from synthetic_runs import write_curves_csv
 
 LOADINGS = ((1, 1, 1), (1, 1, 0.5), (1, 0.5, 0.5), (1, 1, 0.25))
 #: STRAINS without 0.26: there 1:0.5:0.5 is past its onset (0.259) and before its
@@ -45,14 +46,7 @@ def write_folder(folder, rates, walls, d, F):
     )
     cols = {f"d_{a}": d[:, i] for i, a in enumerate("xyz")}
     cols |= {f"F_{a}": F[:, i] for i, a in enumerate("xyz")}
-    np.savetxt(
-        folder / "curves.csv",
-        np.column_stack(list(cols.values())),
-        delimiter=",",
-        header=",".join(cols),
-        comments="",
-        fmt="%.17g",
-    )
+    write_curves_csv(folder, cols)
     return folder
 
 

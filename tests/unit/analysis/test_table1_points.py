@@ -18,6 +18,7 @@ from extended_reference import A_TRUE, B_TRUE, H_TRUE, R0, STRAINS, synthetic_ru
 from sphere_triax.analysis.fits import table1
 from sphere_triax.analysis.report import MARKDOWN_FILE, POINTS_FILE, TABLE_FILE, write_table1
 from sphere_triax.analysis.table1_markdown import markdown
+from synthetic_runs import write_curves_csv
 from table1_files import check_table1_files
 
 REPO = Path(__file__).resolve().parents[3]
@@ -46,14 +47,7 @@ def write_folder(folder, rates):
         "free_radius_spread": np.full(len(d), 1e-3),
         "volume_ratio": 1.0 - 0.05 * strain,
     }
-    np.savetxt(
-        folder / "curves.csv",
-        np.column_stack(list(cols.values())),
-        delimiter=",",
-        header=",".join(cols),
-        comments="",
-        fmt="%.17g",
-    )
+    write_curves_csv(folder, cols)
     return folder
 
 
