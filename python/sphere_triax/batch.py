@@ -37,15 +37,11 @@ from typing import Any
 
 from sphere_triax import interrupt
 from sphere_triax.progress import JobsProgress
-from sphere_triax.run_folder import (
-    can_resume,
-)
+from sphere_triax.run_folder import can_resume
 from sphere_triax.runs.manifest import (  # noqa: F401  (the batch's API, for the command line)
     MANIFEST,
-    RESERVED,
     RUN_LOCK,
     STATUSES,
-    Batch,
     BatchError,
     Job,
     Plan,
@@ -62,7 +58,7 @@ from sphere_triax.runs.manifest import (  # noqa: F401  (the batch's API, for th
     utc_now,
     write_manifest,
 )
-from sphere_triax.runs.slurm import emit_slurm, slurm_script  # noqa: F401
+from sphere_triax.runs.slurm import emit_slurm  # noqa: F401
 
 #: How long the ranks of a group wait for each other after one of them raised: a rank
 #: still in a collective call of the job by then never comes, and every process is ended.

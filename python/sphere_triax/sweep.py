@@ -27,10 +27,11 @@ The sweep file (benchmarks/front.toml is the real one)::
 
 The format is the one spec format of runs/spec.py (a spec with [loadings]).
 
-Each (point, loading) runs in a process of its own (``python -m sphere_triax.sweep
-FOLDER``, under ``mpirun -n N`` with ``--np N``) into DIR/runs/POINT/LOADING/, a standard
-result folder, plus ``sweep.json`` (what the run cost: wall time, Newton iterations of every
-run it made, the time split, peak memory) and ``sweep.log``. One process per run gives each
+Each (point, loading) runs in a process of its own (``python -m sphere_triax.after_run
+FOLDER``: the run, its sweep.json, then its stages; under ``mpirun -n N`` with ``--np N``)
+into DIR/runs/POINT/LOADING/, a standard result folder, plus ``sweep.json`` (what the run
+cost: wall time, Newton iterations of every run it made, the time split, peak memory) and
+``sweep.log``. One process per run gives each
 run its own peak memory and keeps a crash from ending the sweep. A run whose folder holds a
 completed run.json of the same resolved scene and its sweep.json is skipped, so a sweep is
 resumed by running the same command, and can be run in parts (``--part k/n``, ``--only``).
@@ -352,7 +353,3 @@ def run_worker(folder: Path) -> int:
         if comm.size > 1:
             comm.Abort(1)
         return 1
-
-
-if __name__ == "__main__":
-    sys.exit(run_worker(Path(sys.argv[1])))

@@ -34,8 +34,8 @@ def test_loading_kinds():
     assert loading_kind((1, 1, 0), ("x", "y")) == "general"
 
 
-def curves(n=12):
-    s = np.linspace(0, 0.11, n)
+def curves(n=12, end=0.11):
+    s = np.linspace(0, end, n)
     return {
         "d_x": s * R0,
         "d_y": s * R0,
@@ -150,19 +150,9 @@ def test_write_stages_reads_the_run_folder(tmp_path):
             "loading": {"rates": [1.0, 1.0, 1.0], "final_strain": 0.2, "steps": 20},
         }
     )
-    s = np.linspace(0, 0.2, 21)
-    cols = {
-        "step": np.arange(21),
-        "d_x": s * R0,
-        "d_y": s * R0,
-        "d_z": s * R0,
-        "F_x": 400 * s,
-        "F_y": 400 * s,
-        "F_z": 400 * s,
-        "plastic_volume_fraction": (s > 0.01).astype(float),
-        "coalesced_x-y": (s > 0.06).astype(int),
-        "coalesced_x-z": np.zeros(21, int),
-    }
+    cols = {"step": np.arange(21), **curves(21, 0.2)}
+    cols["coalesced_x-y"] = cols["coalesced_x-y"].astype(int)
+    cols["coalesced_x-z"] = np.zeros(21, int)
     (tmp_path / "scene.toml").write_text(scene_to_toml(scene))
     (tmp_path / "run.json").write_text(json.dumps({"format": RUN_FORMAT, "status": "completed"}))
     with h5py.File(tmp_path / "curves.h5", "w") as f:
